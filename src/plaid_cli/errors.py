@@ -1,0 +1,22 @@
+"""The errors plaid reports to users.
+
+Every error a user can cause (bad input, a bad file, a bad setting) is a ``PlaidError``;
+the CLI prints its message as one paragraph and exits with ``exit_code``. Anything else
+escaping to the CLI is a bug and is reported as one.
+"""
+
+from __future__ import annotations
+
+
+class PlaidError(Exception):
+    """A user-facing error: the message says what is wrong and where."""
+
+    exit_code = 2
+
+
+class ConfigError(PlaidError):
+    """A setting, parameter or curriculum field is invalid."""
+
+
+class SimulationError(PlaidError):
+    """The simulator was driven with input it cannot use (an action of the wrong shape, NaN)."""

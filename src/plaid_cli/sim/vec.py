@@ -1,0 +1,317 @@
+"""The batched biped env: N simulations stepped together on MuJoCo's thread pool.
+
+This is the one implementation of the env's semantics; the Gymnasium env
+(``plaid_cli.sim.env``) is this class with N = 1 and no auto-reset, so the two give the
+same trajectories for the same seed (env i of a batch seeded s is the single env seeded
+s + i).
+
+Physics runs in ``mujoco.batch.Batch`` (persistent, one MjData per simulation, each on its
+own MjModel because each env's terrain heightfield lives in its model). A control step
+writes the PD targets, advances ``SUBSTEPS`` physics steps and computes the position and
+velocity stages at the new state (``mjSTAGE_VEL``, free on a persistent batch), so the
+observations, the reward and the fall sensors all describe the state the policy acts on
+next. Everything after the physics is vectorised numpy over the N envs.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from ..errors import SimulationError
+from . import biped, observations as obs_mod, rewards, terrain as terrain_mod
+from .reference import ReferenceCharacter, walk_clip
+from .tasks import TaskSpec, get_task
+
+_VEL_STAGE = int(mujoco.mjtStage.mjSTAGE_VEL)
+#: a state this far out (m/s or rad/s) is an exploded simulation, not a fast biped
+MAX_QVEL = 100.0
+#: stop before the end of the terrain heightfield (m)
+TERRAIN_END_MARGIN = 5.0
+
+
+@dataclass
+class StepResult:
+    """One control step of N envs. ``final_obs`` rows are valid where ``done``."""
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    terms: dict[str, np.ndarray]
+    fall: np.ndarray
+    unstable: np.ndarray
+    final_obs: np.ndarray | None = None
+    #: per finished episode: env index, return, length (steps), distance (m)
+    episodes: list[dict] = field(default_factory=list)
+
+    @property
+    def done(self) -> np.ndarray:
+        return self.terminated | self.truncated
+
+
+def default_threads(num_envs: int) -> int:
+    return max(1, min(num_envs, os.cpu_count() or 1))
+
+
+class VecBiped:
+    """N bipeds on their tasks' terrains, stepped in lockstep.
+
+    Args:
+        num_envs: number of simulations.
+        tasks: a task (name or TaskSpec) for all envs, or a sequence with one per env
+            (multi-task training splits envs across tasks this way).
+        reward: reward settings (default: the ``paper`` preset).
+        max_steps: episode time limit in control steps (training default 256 actions;
+            evaluation uses seconds * CONTROL_HZ).
+        seed: env i draws its terrains and initial phases from ``default_rng(seed + i)``.
+        autoreset: reset finished envs inside ``step`` (training); off for the Gym env.
+        random_init: start each episode at a random phase of the clip (else phase 0).
+        nthread: MuJoCo batch threads (default: min(N, CPU count)).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        tasks: str | TaskSpec | Sequence[str | TaskSpec] = "flat",
+        reward: rewards.RewardConfig | None = None,
+        max_steps: int = 256,
+        seed: int = 0,
+        autoreset: bool = True,
+        random_init: bool = True,
+        nthread: int | None = None,
+    ):
+        if num_envs < 1:
+            raise SimulationError(f"num_envs must be >= 1, got {num_envs}")
+        if max_steps < 1:
+            raise SimulationError(f"max_steps must be >= 1, got {max_steps}")
+        self.num_envs = n = int(num_envs)
+        if isinstance(tasks, (str, TaskSpec)):
+            tasks = [tasks] * n
+        if len(tasks) != n:
+            raise SimulationError(f"got {len(tasks)} tasks for {n} envs")
+        self.tasks: list[TaskSpec] = [get_task(t) for t in tasks]
+        self._terrain_params = [t.terrain_params() for t in self.tasks]
+        self.reward_cfg = reward or rewards.RewardConfig()
+        self.max_steps = int(max_steps)
+        self.autoreset = autoreset
+        self.random_init = random_init
+
+        self.models = [biped.load_model() for _ in range(n)]
+        terrain_mod.check_model(self.models[0])
+        self.ids = biped.Ids(self.models[0])
+        self.batch = mujoco.batch.Batch(
+            self.models[0], nsim=n, nthread=nthread or default_threads(n), persistent=True
+        )
+        self.batch.set_models(self.models)
+        b = self.batch
+        self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self._xpos, self._xipos, self._cvel = b.bind("xpos"), b.bind("xipos"), b.bind("cvel")
+        self._subtree_com, self._sensor = b.bind("subtree_com"), b.bind("sensordata")
+        self._force = b.bind("actuator_force")
+
+        self.clip = walk_clip()
+        self.ref = ReferenceCharacter(self.clip) if self.reward_cfg.preset == "terrainrl" else None
+        self.dt = 1.0 / biped.CONTROL_HZ
+        self.action_low, self.action_high = biped.JOINT_LOW.copy(), biped.JOINT_HIGH.copy()
+        self.obs_dim = obs_mod.OBS_DIM
+        self.act_dim = len(biped.JOINTS)
+
+        self.heights = np.zeros((n, terrain_mod.NCOL))
+        self.terrains: list[terrain_mod.Terrain | None] = [None] * n
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.clip_t0 = np.zeros(n)
+        self.x0 = np.zeros(n)
+        self.ep_return = np.zeros(n)
+        self.rngs = [np.random.default_rng(seed + i) for i in range(n)]
+        self._body_mass = self.ids.body_mass
+        self.reset_all()
+
+    # ------------------------------------------------------------------ reset
+    def seed(self, i: int, seed: int) -> None:
+        """Restart env i's random stream (the Gym env's ``reset(seed=...)``)."""
+        self.rngs[i] = np.random.default_rng(seed)
+
+    def reset_all(self, seed: int | None = None) -> np.ndarray:
+        """Start a new episode in every env; with seed, restart env i's stream at seed + i.
+
+        The constructor already did this once (with its seed), so the env is ready to step.
+        """
+        if seed is not None:
+            for i in range(self.num_envs):
+                self.seed(i, seed + i)
+        self._reset(np.arange(self.num_envs))
+        return self.observe()
+
+    def _reset(self, ids: np.ndarray) -> None:
+        """New terrain and a clip-sampled initial state for the envs in ids."""
+        b, q, v = self.batch, self._qpos, self._qvel
+        b.reset(ids, stage=int(mujoco.mjtStage.mjSTAGE_NONE))
+        ji, jd = self.ids.joint_qpos, self.ids.joint_dof
+        for i in ids:
+            rng = self.rngs[i]
+            t = self.tasks[i]
+            ter = terrain_mod.generate(t.terrain, self._terrain_params[i], rng)
+            ter.apply(self.models[i])
+            self.terrains[i] = ter
+            self.heights[i] = ter.heights
+            self.clip_t0[i] = rng.uniform(0.0, self.clip.duration) if self.random_init else 0.0
+        s = self.clip.sample(self.clip_t0[ids])
+        q[ids, 0] = 0.0
+        q[ids, 1] = s.root_z - biped.PELVIS_Z0  # flat start zone: ground at z = 0
+        q[ids, 2] = s.root_pitch
+        q[np.ix_(ids, ji)] = s.joints
+        v[ids, 0] = s.root_vx
+        v[ids, 1] = s.root_vz
+        v[ids, 2] = 0.0
+        v[np.ix_(ids, jd)] = s.joint_vel
+        self._ctrl[ids] = np.clip(s.joints, self.action_low, self.action_high)
+        b.forward(ids, stage=_VEL_STAGE)
+        self.steps[ids] = 0
+        self.x0[ids] = 0.0
+        self.ep_return[ids] = 0.0
+
+    # ------------------------------------------------------------------- step
+    def _check_action(self, actions) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, self.act_dim):
+            raise SimulationError(
+                f"action has shape {a.shape}; expected ({self.num_envs}, {self.act_dim}): "
+                f"one PD target angle (rad) per joint {list(biped.JOINTS)} for each env"
+            )
+        if not np.isfinite(a).all():
+            bad = sorted({int(r) for r in np.argwhere(~np.isfinite(a))[:, 0]})
+            raise SimulationError(f"action contains NaN or inf (env rows {bad[:8]})")
+        return a
+
+    def step(self, actions) -> StepResult:
+        """Apply PD targets (N, 11) for one control step (1/30 s)."""
+        a = self._check_action(actions)
+        np.clip(a, self.action_low, self.action_high, out=self._ctrl)
+        failed = np.zeros(self.num_envs, dtype=bool)
+        try:
+            self.batch.step(nstep=biped.SUBSTEPS, stage=_VEL_STAGE)
+        except mujoco.batch.SimulationError as exc:  # kept their last state; reset below
+            failed[exc.ids] = True
+        self.steps += 1
+
+        obs = self.observe()
+        q, v = self._qpos, self._qvel
+        unstable = failed | ~np.isfinite(q).all(1) | ~(np.abs(v) < MAX_QVEL).all(1)
+        fall = (self._sensor[:, self.ids.fall_sensor] > 0).any(1) & ~unstable
+        reward, terms = self._reward()
+        terminated = fall | unstable
+        reward = np.where(terminated, 0.0, reward)
+        self.ep_return += reward
+        truncated = ~terminated & (
+            (self.steps >= self.max_steps)
+            | (q[:, 0] > terrain_mod.X_MAX - TERRAIN_END_MARGIN)
+        )
+        res = StepResult(obs, reward, terminated, truncated, terms, fall, unstable)
+        done = terminated | truncated
+        if done.any():
+            ids = np.flatnonzero(done)
+            res.final_obs = obs.copy()
+            for i in ids:
+                res.episodes.append(
+                    {
+                        "env": int(i),
+                        "task": self.tasks[i].name,
+                        "return": float(self.ep_return[i]),
+                        "length": int(self.steps[i]),
+                        "distance": float(q[i, 0] - self.x0[i]) if not unstable[i] else 0.0,
+                        "fall": bool(fall[i]),
+                        "unstable": bool(unstable[i]),
+                    }
+                )
+            if self.autoreset:
+                self._reset(ids)
+                res.obs = self.observe()
+        return res
+
+    # ------------------------------------------------------------ observation
+    def clip_time(self) -> np.ndarray:
+        return self.clip_t0 + self.steps * self.dt
+
+    def _body_velocities(self) -> np.ndarray:
+        """(N, 12, 3) linear velocity of each body's centre of mass (world frame).
+
+        cvel is the spatial velocity at the subtree centre of mass of the body's root
+        (the torso's, for every body of this single tree): v_p = v + w x (p - c).
+        """
+        bi = self.ids.body
+        cv = self._cvel[:, bi]
+        r = self._xipos[:, bi] - self._subtree_com[:, 1:2]
+        return cv[..., 3:] + np.cross(cv[..., :3], r)
+
+    def observe(self) -> np.ndarray:
+        """The full observation (N, OBS_DIM): every feature group, in GROUP_ORDER."""
+        n = self.num_envs
+        q = self._qpos
+        root_x = q[:, 0]
+        pelvis_z = q[:, 1] + biped.PELVIS_Z0
+        bi = self.ids.body
+        pos = self._xipos[:, bi][..., [0, 2]]
+        pos = pos - np.stack([root_x, pelvis_z], axis=1)[:, None, :]
+        vel = self._body_velocities()[..., [0, 2]]
+        ground = terrain_mod.X_MIN, terrain_mod.DX
+        feats = obs_mod.terrain_features(self.heights, *ground, root_x)
+        under = self._ground_under(root_x)
+        ph = 2.0 * np.pi * self.clip.phase(self.clip_time())
+        out = np.empty((n, obs_mod.OBS_DIM))
+        out[:, 0] = pelvis_z - under
+        out[:, 1:25] = pos.reshape(n, -1)
+        out[:, 25:49] = vel.reshape(n, -1)
+        out[:, 49] = np.sin(ph)
+        out[:, 50] = np.cos(ph)
+        out[:, obs_mod.N_CHARACTER:] = feats
+        np.clip(out, obs_mod.LOW, obs_mod.HIGH, out=out)
+        np.nan_to_num(out, copy=False)
+        return out.astype(np.float32)
+
+    def _ground_under(self, x: np.ndarray) -> np.ndarray:
+        u = np.clip((x - terrain_mod.X_MIN) / terrain_mod.DX, 0.0, terrain_mod.NCOL - 1.000001)
+        i = u.astype(np.intp)
+        f = u - i
+        r = np.arange(self.num_envs)
+        return self.heights[r, i] * (1 - f) + self.heights[r, i + 1] * f
+
+    # ----------------------------------------------------------------- reward
+    def _reward(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        q, v = self._qpos, self._qvel
+        ji, jd = self.ids.joint_qpos, self.ids.joint_dof
+        t = self.clip_time()
+        s = self.clip.sample(t)
+        bvel = self._body_velocities()
+        com_vel = (bvel * self._body_mass[None, :, None]).sum(1) / self._body_mass.sum()
+        x = rewards.RewardInputs(
+            pitch=q[:, 2], joints=q[:, ji], pitch_vel=v[:, 2], joint_vel=v[:, jd],
+            ref_pitch=s.root_pitch, ref_joints=s.joints,
+            ref_pitch_vel=np.zeros(self.num_envs), ref_joint_vel=s.joint_vel,
+            com_vel=com_vel[:, [0, 2]], torque=self._force,
+        )
+        if self.ref is not None:
+            r = self.ref.at(self.clip.phase(t))
+            x.ref_com_vel = r["com_vel"]
+            pelvis = np.stack([q[:, 0], q[:, 1] + biped.PELVIS_Z0], axis=1)
+            # foot frame origins (the ankles) relative to the pelvis, as the reference's
+            x.feet = self._xpos[:, self.ids.feet][..., [0, 2]] - pelvis[:, None, :]
+            x.ref_feet = r["end_effector"]
+            x.root_height = q[:, 1] + biped.PELVIS_Z0 - self._ground_under(q[:, 0])
+            x.ref_root_height = s.root_z
+        return rewards.compute(self.reward_cfg, x)
+
+    # ------------------------------------------------------------------ misc
+    def geom_frames(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """(geom_xpos, geom_xmat) of env i at the current state, for rendering."""
+        d = self.batch.get_data(i)
+        mujoco.mj_kinematics(self.models[i], d)
+        return d.geom_xpos.copy(), d.geom_xmat.copy()
+
+    def close(self) -> None:
+        self.batch = None

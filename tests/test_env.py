@@ -144,7 +144,8 @@ def test_body_velocities_match_mujoco():
     res = np.zeros(6)
     for k, b in enumerate(env.ids.body):
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, int(b), res, 0)
-        assert np.allclose(ours[k], res[3:], atol=1e-6)
+        assert np.allclose(ours[k], res[[3, 5]], atol=1e-6)
+        assert abs(res[4]) < 1e-9  # planar: no lateral velocity
 
 
 def test_terrain_features_on_a_hand_made_layout():

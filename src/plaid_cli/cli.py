@@ -70,16 +70,22 @@ def env_list(
     if json_out:
         out.print_json(json.dumps(rows))
         return
-    table = Table(title="plaid tasks", show_lines=True)
-    for col in ("task", "Gymnasium id", "spaces", "terrain parameters (defaults)"):
-        table.add_column(col)
+    first = rows[0]
+    table = Table(
+        title="plaid tasks",
+        caption=(
+            f"every task: observation = character {first['observation']['character']} + "
+            f"terrain {first['observation']['terrain']} floats; action = "
+            f"{first['action']['shape'][0]} PD target angles (rad)"
+        ),
+        show_lines=True,
+    )
+    table.add_column("task", no_wrap=True)
+    table.add_column("Gymnasium id", no_wrap=True)
+    table.add_column("terrain and parameter defaults")
     for r in rows:
-        spaces = (
-            f"obs: character {r['observation']['character']} + terrain "
-            f"{r['observation']['terrain']}\naction: Box({r['action']['shape'][0]}) PD targets, rad"
-        )
         params = ", ".join(f"{k}={v}" for k, v in r["params"].items()) or "-"
-        table.add_row(r["task"], r["id"], spaces, f"{r['terrain']}\n{params}")
+        table.add_row(r["task"], r["id"], f"{r['terrain']}\n[dim]{params}[/]")
     out.print(table)
 
 
@@ -108,26 +114,17 @@ def render(
 
 
 def main() -> None:
-    """Entry point: run the app; user errors become one paragraph and a non-zero exit."""
-    try:
-        app(standalone_mode=False)
-    except PlaidError as exc:
-        err.print(f"[bold red]error:[/] {exc}", highlight=False)
-        sys.exit(exc.exit_code)
-    except typer.Exit as exc:
-        sys.exit(exc.exit_code)
-    except typer.Abort:
-        err.print("aborted")
-        sys.exit(130)
-    except KeyboardInterrupt:
-        err.print("interrupted")
-        sys.exit(130)
-    except Exception as exc:  # click usage errors and genuine bugs
-        import click
+    """Entry point: user errors become one paragraph and a non-zero exit, never a traceback.
 
-        if isinstance(exc, click.exceptions.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
+    Usage errors, --help and Ctrl-C are handled by typer (standalone mode); PlaidError is
+    plaid's own user-facing error; anything else is a bug and says so.
+    """
+    try:
+        app()
+    except PlaidError as exc:
+        err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        sys.exit(exc.exit_code)
+    except Exception as exc:
         if os.environ.get("PLAID_DEBUG"):
             raise
         err.print(

@@ -426,7 +426,8 @@ class ReferenceCharacter:
     - ``com`` (G, 2): centre of mass relative to the root;
     - ``com_vel`` (G, 2): world centre-of-mass velocity (finite difference of ``com`` over
       the grid plus the root's velocity);
-    - ``root_z`` (G,): pelvis height.
+    - ``root_z`` (G,): pelvis height;
+    - ``joints``, ``joint_vel`` (G, 11), ``root_pitch``, ``root_vpitch`` (G,): the clip.
 
     :meth:`at` interpolates them linearly at any phases.
     """
@@ -464,9 +465,14 @@ class ReferenceCharacter:
             "com": com,
             "com_vel": com_rate + root_vel,
             "root_z": np.asarray(s.root_z, dtype=np.float64),
+            # the clip itself, so the env's per-step reward needs one table lookup
+            "joints": np.asarray(s.joints, dtype=np.float64),
+            "joint_vel": np.asarray(s.joint_vel, dtype=np.float64),
+            "root_pitch": np.asarray(s.root_pitch, dtype=np.float64),
+            "root_vpitch": np.asarray(s.root_vpitch, dtype=np.float64),
         }
 
-    def at(self, phase: float | np.ndarray) -> dict[str, np.ndarray]:
+    def at(self, phase: float | np.ndarray, keys=None) -> dict[str, np.ndarray]:
         """The tables at ``phase`` (shape (N,) or scalar), linearly interpolated.
 
         Loops wrap the phase modulo 1; other clips clamp it to [0, 1]. Each result has the
@@ -484,7 +490,14 @@ class ReferenceCharacter:
             i1 = i0 + 1
             w = x - i0
         out = {}
-        for key, table in self.tables.items():
+        for key in keys or self.tables:
+            table = self.tables[key]
             wk = w.reshape(w.shape + (1,) * (table.ndim - 1))
             out[key] = (1.0 - wk) * table[i0] + wk * table[i1]
         return out
+
+
+@lru_cache(maxsize=4)
+def reference_character(clip: Clip, grid: int = 1000) -> ReferenceCharacter:
+    """A shared ReferenceCharacter per clip (a 1 ms grid for a 1 s cycle)."""
+    return ReferenceCharacter(clip, grid=grid)

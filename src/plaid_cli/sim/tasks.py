@@ -54,7 +54,7 @@ def get_task(task: str | TaskSpec, params: dict[str, Any] | None = None) -> Task
         spec = task
     else:
         if task not in BUILTIN_TASKS:
-            close = difflib.get_close_matches(task, list(BUILTIN_TASKS), n=1)
+            close = difflib.get_close_matches(task, list(BUILTIN_TASKS), n=1, cutoff=0.7)
             hint = f" Did you mean {close[0]!r}?" if close else ""
             raise ConfigError(
                 f"unknown task {task!r}; the built-in tasks are "

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import SimulationError
 from . import biped, observations as obs_mod, rewards, terrain as terrain_mod
-from .reference import ReferenceCharacter, walk_clip
+from .reference import reference_character, walk_clip
 from .tasks import TaskSpec, get_task
 
 _VEL_STAGE = int(mujoco.mjtStage.mjSTAGE_VEL)
@@ -57,6 +57,15 @@ class StepResult:
 
 def default_threads(num_envs: int) -> int:
     return max(1, min(num_envs, os.cpu_count() or 1))
+
+
+def _ground_under(heights: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Ground height under x for each env's profile (heights (n, NCOL), x (n,))."""
+    u = np.clip((x - terrain_mod.X_MIN) / terrain_mod.DX, 0.0, terrain_mod.NCOL - 1.000001)
+    i = u.astype(np.intp)
+    f = u - i
+    rows = np.arange(len(x))
+    return heights[rows, i] * (1 - f) + heights[rows, i + 1] * f
 
 
 class VecBiped:
@@ -116,7 +125,10 @@ class VecBiped:
         self._force = b.bind("actuator_force")
 
         self.clip = walk_clip()
-        self.ref = ReferenceCharacter(self.clip) if self.reward_cfg.preset == "terrainrl" else None
+        self.ref = reference_character(self.clip)
+        self._ref_keys = ("joints", "joint_vel", "root_pitch", "root_vpitch")
+        if self.reward_cfg.preset == "terrainrl":
+            self._ref_keys += ("end_effector", "com_vel", "root_z")
         self.dt = 1.0 / biped.CONTROL_HZ
         self.action_low, self.action_high = biped.JOINT_LOW.copy(), biped.JOINT_HIGH.copy()
         self.obs_dim = obs_mod.OBS_DIM
@@ -129,7 +141,7 @@ class VecBiped:
         self.x0 = np.zeros(n)
         self.ep_return = np.zeros(n)
         self.rngs = [np.random.default_rng(seed + i) for i in range(n)]
-        self._body_mass = self.ids.body_mass
+        self._com_weights = self.ids.body_mass / self.ids.body_mass.sum()
         self.reset_all()
 
     # ------------------------------------------------------------------ reset
@@ -191,20 +203,26 @@ class VecBiped:
 
     def step(self, actions) -> StepResult:
         """Apply PD targets (N, 11) for one control step (1/30 s)."""
-        a = self._check_action(actions)
-        np.clip(a, self.action_low, self.action_high, out=self._ctrl)
+        np.clip(self._check_action(actions), self.action_low, self.action_high, out=self._ctrl)
+        return self._finish(self._physics())
+
+    def _physics(self) -> np.ndarray:
         failed = np.zeros(self.num_envs, dtype=bool)
         try:
             self.batch.step(nstep=biped.SUBSTEPS, stage=_VEL_STAGE)
         except mujoco.batch.SimulationError as exc:  # kept their last state; reset below
             failed[exc.ids] = True
+        return failed
+
+    def _finish(self, failed: np.ndarray) -> StepResult:
         self.steps += 1
 
-        obs = self.observe()
+        body_vel = self._body_velocities()
+        obs = self.observe(body_vel=body_vel)
         q, v = self._qpos, self._qvel
         unstable = failed | ~np.isfinite(q).all(1) | ~(np.abs(v) < MAX_QVEL).all(1)
         fall = (self._sensor[:, self.ids.fall_sensor] > 0).any(1) & ~unstable
-        reward, terms = self._reward()
+        reward, terms = self._reward(body_vel)
         terminated = fall | unstable
         reward = np.where(terminated, 0.0, reward)
         self.ep_return += reward
@@ -216,7 +234,7 @@ class VecBiped:
         done = terminated | truncated
         if done.any():
             ids = np.flatnonzero(done)
-            res.final_obs = obs.copy()
+            res.final_obs = obs
             for i in ids:
                 res.episodes.append(
                     {
@@ -231,79 +249,78 @@ class VecBiped:
                 )
             if self.autoreset:
                 self._reset(ids)
-                res.obs = self.observe()
+                res.obs = obs.copy()
+                res.obs[ids] = self.observe(ids)
         return res
 
     # ------------------------------------------------------------ observation
     def clip_time(self) -> np.ndarray:
         return self.clip_t0 + self.steps * self.dt
 
-    def _body_velocities(self) -> np.ndarray:
-        """(N, 12, 3) linear velocity of each body's centre of mass (world frame).
+    def _body_velocities(self, rows=slice(None)) -> np.ndarray:
+        """(n, 12, 2) x/z linear velocity of each body's centre of mass (world frame).
 
         cvel is the spatial velocity at the subtree centre of mass of the body's root
-        (the torso's, for every body of this single tree): v_p = v + w x (p - c).
+        (the torso's, for every body of this single tree): v_p = v + w x (p - c). The
+        model is planar (w = (0, w_y, 0)), so w x r = (w_y r_z, 0, -w_y r_x).
         """
         bi = self.ids.body
-        cv = self._cvel[:, bi]
-        r = self._xipos[:, bi] - self._subtree_com[:, 1:2]
-        return cv[..., 3:] + np.cross(cv[..., :3], r)
+        cv = self._cvel[rows][:, bi]
+        r = self._xipos[rows][:, bi] - self._subtree_com[rows][:, 1:2]
+        wy = cv[..., 1]
+        out = np.empty(cv.shape[:2] + (2,))
+        out[..., 0] = cv[..., 3] + wy * r[..., 2]
+        out[..., 1] = cv[..., 5] - wy * r[..., 0]
+        return out
 
-    def observe(self) -> np.ndarray:
-        """The full observation (N, OBS_DIM): every feature group, in GROUP_ORDER."""
-        n = self.num_envs
-        q = self._qpos
+    def observe(self, rows=None, body_vel: np.ndarray | None = None) -> np.ndarray:
+        """The full observation (n, OBS_DIM) of the envs in rows (default all), float32:
+        every feature group, in GROUP_ORDER (layout: ``observations.py``)."""
+        r = slice(None) if rows is None else rows
+        q = self._qpos[r]
+        n = q.shape[0]
         root_x = q[:, 0]
         pelvis_z = q[:, 1] + biped.PELVIS_Z0
-        bi = self.ids.body
-        pos = self._xipos[:, bi][..., [0, 2]]
-        pos = pos - np.stack([root_x, pelvis_z], axis=1)[:, None, :]
-        vel = self._body_velocities()[..., [0, 2]]
-        ground = terrain_mod.X_MIN, terrain_mod.DX
-        feats = obs_mod.terrain_features(self.heights, *ground, root_x)
-        under = self._ground_under(root_x)
-        ph = 2.0 * np.pi * self.clip.phase(self.clip_time())
+        heights = self.heights[r]
+        pos = self._xipos[r][:, self.ids.body][..., [0, 2]]
+        pos[..., 0] -= root_x[:, None]
+        pos[..., 1] -= pelvis_z[:, None]
+        vel = self._body_velocities(r) if body_vel is None else body_vel
+        ph = 2.0 * np.pi * self.clip.phase(self.clip_time()[r])
         out = np.empty((n, obs_mod.OBS_DIM))
-        out[:, 0] = pelvis_z - under
+        out[:, 0] = pelvis_z - _ground_under(heights, root_x)
         out[:, 1:25] = pos.reshape(n, -1)
         out[:, 25:49] = vel.reshape(n, -1)
         out[:, 49] = np.sin(ph)
         out[:, 50] = np.cos(ph)
-        out[:, obs_mod.N_CHARACTER:] = feats
+        out[:, obs_mod.N_CHARACTER:] = obs_mod.terrain_features(
+            heights, terrain_mod.X_MIN, terrain_mod.DX, root_x
+        )
+        if not np.isfinite(out).all():  # an exploded simulation; it is terminated
+            np.nan_to_num(out, copy=False)
         np.clip(out, obs_mod.LOW, obs_mod.HIGH, out=out)
-        np.nan_to_num(out, copy=False)
         return out.astype(np.float32)
 
-    def _ground_under(self, x: np.ndarray) -> np.ndarray:
-        u = np.clip((x - terrain_mod.X_MIN) / terrain_mod.DX, 0.0, terrain_mod.NCOL - 1.000001)
-        i = u.astype(np.intp)
-        f = u - i
-        r = np.arange(self.num_envs)
-        return self.heights[r, i] * (1 - f) + self.heights[r, i + 1] * f
-
     # ----------------------------------------------------------------- reward
-    def _reward(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _reward(self, bvel: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         q, v = self._qpos, self._qvel
         ji, jd = self.ids.joint_qpos, self.ids.joint_dof
-        t = self.clip_time()
-        s = self.clip.sample(t)
-        bvel = self._body_velocities()
-        com_vel = (bvel * self._body_mass[None, :, None]).sum(1) / self._body_mass.sum()
+        r = self.ref.at(self.clip.phase(self.clip_time()), self._ref_keys)
+        com_vel = self._com_weights @ bvel  # (n, 2): mass-weighted mean of body velocities
         x = rewards.RewardInputs(
             pitch=q[:, 2], joints=q[:, ji], pitch_vel=v[:, 2], joint_vel=v[:, jd],
-            ref_pitch=s.root_pitch, ref_joints=s.joints,
-            ref_pitch_vel=np.zeros(self.num_envs), ref_joint_vel=s.joint_vel,
-            com_vel=com_vel[:, [0, 2]], torque=self._force,
+            ref_pitch=r["root_pitch"], ref_joints=r["joints"],
+            ref_pitch_vel=r["root_vpitch"], ref_joint_vel=r["joint_vel"],
+            com_vel=com_vel, torque=self._force,
         )
-        if self.ref is not None:
-            r = self.ref.at(self.clip.phase(t))
+        if self.reward_cfg.preset == "terrainrl":
             x.ref_com_vel = r["com_vel"]
             pelvis = np.stack([q[:, 0], q[:, 1] + biped.PELVIS_Z0], axis=1)
             # foot frame origins (the ankles) relative to the pelvis, as the reference's
             x.feet = self._xpos[:, self.ids.feet][..., [0, 2]] - pelvis[:, None, :]
             x.ref_feet = r["end_effector"]
-            x.root_height = q[:, 1] + biped.PELVIS_Z0 - self._ground_under(q[:, 0])
-            x.ref_root_height = s.root_z
+            x.root_height = q[:, 1] + biped.PELVIS_Z0 - _ground_under(self.heights, q[:, 0])
+            x.ref_root_height = r["root_z"]
         return rewards.compute(self.reward_cfg, x)
 
     # ------------------------------------------------------------------ misc

@@ -1,0 +1,63 @@
+"""The command line, run as a user runs it: a real process, its exit code and its output."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from PIL import Image
+
+
+def plaid(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    proc = subprocess.run(
+        [sys.executable, "-m", "plaid_cli.cli", *args], capture_output=True, text=True,
+        timeout=300,
+    )
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_version():
+    assert "plaid 0.1.0" in plaid("--version").stdout
+
+
+def test_env_list_json_names_every_task_with_its_spaces():
+    rows = json.loads(plaid("env", "list", "--json").stdout)
+    assert [r["task"] for r in rows] == ["flat", "incline", "steps", "slopes", "gaps", "mixed"]
+    gaps = rows[4]
+    assert gaps["id"] == "plaid/Biped2D-Gaps-v0"
+    assert gaps["observation"] == {"character": 51, "terrain": 50}
+    assert gaps["action"]["shape"] == [11]
+    assert gaps["params"]["width_min"] == 0.25 and gaps["params"]["depth_max"] == 0.9
+
+
+def test_env_list_table():
+    assert "plaid/Biped2D-Slopes-v0" in plaid("env", "list").stdout.replace("\n", "")
+
+
+def test_render_reference_gif(tmp_path):
+    out = tmp_path / "sub" / "gaps.gif"
+    plaid("render", "--task", "gaps", "-o", str(out), "--seconds", "0.5")
+    im = Image.open(out)
+    assert im.n_frames == 15 and im.size == (640, 360)
+
+
+def test_unknown_task_is_a_clear_error_not_a_traceback(tmp_path):
+    proc = plaid("render", "--task", "gapz", "-o", str(tmp_path / "x.gif"), check=False)
+    assert proc.returncode == 2
+    assert "unknown task 'gapz'" in proc.stderr and "gaps" in proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert not (tmp_path / "x.gif").exists()
+
+
+def test_bad_output_suffix_is_a_clear_error(tmp_path):
+    proc = plaid("render", "-o", str(tmp_path / "x.avi"), "--seconds", "0.2", check=False)
+    assert proc.returncode == 2 and "x.avi" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_usage_error_exit_code():
+    proc = plaid("render", "--seconds", "-3", check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr

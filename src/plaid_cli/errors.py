@@ -20,3 +20,7 @@ class ConfigError(PlaidError):
 
 class SimulationError(PlaidError):
     """The simulator was driven with input it cannot use (an action of the wrong shape, NaN)."""
+
+
+class ArtifactError(PlaidError):
+    """A policy or checkpoint file is missing, corrupt, tampered, foreign or too new."""

@@ -1,0 +1,115 @@
+"""Evaluate policies on tasks: the paper's average reward per step and gait figures.
+
+One episode per env, all episodes of a task in one batched env (so 10 episodes cost about
+what one does on two cores). Each episode runs up to ``seconds`` of simulated time with
+the policy's mean action (no exploration), on terrains drawn from an evaluation seed that
+training never uses by default.
+
+Per task:
+- ``avg_reward``: mean per-step reward over the whole time budget, a fall counting 0 for
+  the steps it did not survive (so falling early cannot look good; the paper's measure);
+- ``avg_reward_alive``: mean per-step reward over the steps survived;
+- ``distance`` (m), ``speed`` (m/s, distance / time survived), ``falls`` (count),
+  ``time_survived`` (s), ``joint_error`` (mean |q - q_ref| over joints and steps, rad,
+  against the reference clip at the same phase).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .policy.networks import ActorCritic
+from .sim import biped
+from .sim.rewards import RewardConfig
+from .sim.vec import VecBiped
+
+EVAL_SEED = 1_000_003
+
+
+@dataclass
+class WalkCriterion:
+    """The "it walks" test of issue 3: no falls, speed near the target, reward high."""
+
+    speed: float = 1.0
+    speed_tolerance: float = 0.2
+    min_reward: float = 0.7
+
+    def holds(self, r: dict) -> bool:
+        return (
+            r["falls"] == 0
+            and abs(r["speed"] - self.speed) <= self.speed_tolerance * self.speed
+            and r["avg_reward"] >= self.min_reward
+        )
+
+
+def evaluate(
+    policy: ActorCritic,
+    task: str = "flat",
+    episodes: int = 10,
+    seconds: float = 20.0,
+    seed: int = EVAL_SEED,
+    reward: RewardConfig | None = None,
+    record: int | None = None,
+) -> dict:
+    """Run ``episodes`` deterministic episodes of ``seconds`` on task; figures as a dict.
+
+    record: an episode index whose geom frames are kept (``result["frames"]``) for rendering.
+    """
+    steps = int(round(seconds * biped.CONTROL_HZ))
+    env = VecBiped(episodes, task, reward=reward, max_steps=steps, seed=seed, autoreset=False)
+    obs = env.observe()
+    alive = np.ones(episodes, dtype=bool)
+    total = np.zeros(episodes)
+    survived = np.zeros(episodes, dtype=np.int64)
+    joint_err = np.zeros(episodes)
+    fell = np.zeros(episodes, dtype=bool)
+    distance = np.zeros(episodes)
+    ji = env.ids.joint_qpos
+    frames = []
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for _ in range(steps):
+            r = env.step(policy.act(obs))
+            obs = r.obs
+            ref = env.ref.at(env.clip.phase(env.clip_time()), ("joints",))["joints"]
+            err = np.abs(env._qpos[:, ji] - ref).mean(1)
+            total += np.where(alive, r.reward, 0.0)
+            joint_err += np.where(alive, err, 0.0)
+            survived += alive
+            distance = np.where(alive, env._qpos[:, 0], distance)
+            fell |= alive & r.terminated
+            if record is not None and alive[record]:
+                frames.append((*env.geom_frames(record), env.heights[record].copy()))
+            alive &= ~r.done
+            if not alive.any():
+                break
+    finally:
+        torch.set_num_threads(old)
+    t_alive = survived / biped.CONTROL_HZ
+    out = {
+        "task": task,
+        "episodes": episodes,
+        "seconds": seconds,
+        "avg_reward": float((total / steps).mean()),
+        "avg_reward_alive": float((total / np.maximum(survived, 1)).mean()),
+        "distance": float(distance.mean()),
+        "speed": float((distance / np.maximum(t_alive, 1e-9)).mean()),
+        "falls": int(fell.sum()),
+        "time_survived": float(t_alive.mean()),
+        "joint_error": float((joint_err / np.maximum(survived, 1)).mean()),
+        "per_episode": {
+            "avg_reward": (total / steps).round(4).tolist(),
+            "distance": distance.round(3).tolist(),
+            "fell": fell.tolist(),
+        },
+    }
+    if record is not None:
+        out["frames"] = frames
+    if not all(math.isfinite(v) for v in out.values() if isinstance(v, float)):
+        raise RuntimeError(f"non-finite evaluation figures: {out}")
+    return out

@@ -24,6 +24,8 @@ app = typer.Typer(
 )
 env_app = typer.Typer(help="The simulated tasks and their Gymnasium envs.", no_args_is_help=True)
 app.add_typer(env_app, name="env")
+models_app = typer.Typer(help="Inspect policy files.", no_args_is_help=True)
+app.add_typer(models_app, name="models")
 
 out = Console()
 err = Console(stderr=True)
@@ -89,10 +91,104 @@ def env_list(
     out.print(table)
 
 
+def _csv(value: str) -> list[str]:
+    return [v.strip() for v in value.split(",") if v.strip()]
+
+
+@app.command()
+def train(
+    output: Annotated[Path, typer.Option("--output", "-o", help="Policy file to write (.pt).")],
+    task: Annotated[Optional[str], typer.Option("--task", "-t", help="One task.")] = None,
+    tasks: Annotated[
+        Optional[str], typer.Option(help="Several tasks, comma-separated (MultiTasker).")
+    ] = None,
+    algo: Annotated[str, typer.Option(help="Learner: ppo (default) or ptd (the paper's).")] = "ppo",
+    init: Annotated[
+        Optional[Path], typer.Option("--from", help="Fine-tune this policy (transfer).")
+    ] = None,
+    samples: Annotated[int, typer.Option(help="Environment samples to train for.", min=1)] = 2_000_000,
+    seed: Annotated[int, typer.Option(help="Random seed (terrains, init, exploration).")] = 0,
+    features: Annotated[
+        Optional[str], typer.Option(help="Feature groups of a new policy, e.g. character,terrain.")
+    ] = None,
+    reward: Annotated[str, typer.Option(help="Reward preset: paper or terrainrl.")] = "paper",
+    set_: Annotated[
+        Optional[list[str]],
+        typer.Option("--set", help="Learner setting key=value (repeatable), e.g. --set lr=1e-4."),
+    ] = None,
+    resume: Annotated[bool, typer.Option(help="Continue an interrupted run from its checkpoint.")] = False,
+    force: Annotated[bool, typer.Option(help="Discard an interrupted run's checkpoint.")] = False,
+    checkpoint_every: Annotated[float, typer.Option(help="Seconds between checkpoints.", min=1)] = 60.0,
+    eval_episodes: Annotated[int, typer.Option(help="Evaluation episodes at the end (0: none).", min=0)] = 5,
+) -> None:
+    """Train a policy by RL (PPO or PTD) on one or more tasks."""
+    from .learn.train import TrainConfig, command_line, parse_set, train as run_train
+    from .sim.rewards import make_reward_config
+    from .ui import TrainProgress
+
+    task_list = _csv(tasks) if tasks else [task or "flat"]
+    if task and tasks:
+        raise PlaidError("give --task or --tasks, not both")
+    cfg = TrainConfig(
+        out=output, tasks=task_list, algo=algo, samples=samples, seed=seed, init=init,
+        settings=parse_set(set_), features=tuple(_csv(features)) if features else None,
+        reward=make_reward_config(reward), checkpoint_every_s=checkpoint_every,
+        eval_episodes=eval_episodes, command=command_line(),
+    )
+    with TrainProgress(err, samples, title=f"{algo} on {','.join(task_list)}") as progress:
+        manifest = run_train(cfg, resume=resume, force=force, on_update=progress.update)
+    out.print(f"wrote {output}  (sha256 {manifest['sha256'][:12]}, {manifest['samples']:,} samples, "
+              f"{manifest['wall_time_s']:.0f} s)")
+    for t, r in manifest.get("evaluation", {}).items():
+        out.print(f"  {t}: avg reward {r['avg_reward']:.3f}, speed {r['speed']:.2f} m/s, "
+                  f"falls {r['falls']}/{r['episodes']}")
+
+
+@app.command("eval")
+def eval_(
+    policies: Annotated[list[Path], typer.Argument(help="Policy files (.pt).")],
+    tasks: Annotated[str, typer.Option(help="Comma-separated tasks.")] = "flat",
+    episodes: Annotated[int, typer.Option(help="Episodes per task.", min=1, max=256)] = 10,
+    seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=0.1, max=100)] = 20.0,
+    seed: Annotated[Optional[int], typer.Option(help="Evaluation terrain seed.")] = None,
+    json_out: Annotated[Optional[Path], typer.Option("--json", help="Also write JSON here.")] = None,
+) -> None:
+    """Evaluate policies: average reward per step, distance, speed, falls, time survived."""
+    import json
+
+    from .evaluate import EVAL_SEED, evaluate
+    from .policy import artifact
+
+    results = []
+    for path in policies:
+        policy, manifest = artifact.load_policy(path)
+        for t in _csv(tasks):
+            r = evaluate(policy, t, episodes=episodes, seconds=seconds,
+                         seed=EVAL_SEED if seed is None else seed)
+            r["policy"] = str(path)
+            r["sha256"] = manifest["sha256"]
+            results.append(r)
+    table = Table(title=f"evaluation: {episodes} episodes x {seconds:g} s")
+    for col in ("policy", "task", "avg reward", "alive reward", "distance m", "speed m/s",
+                "falls", "survived s", "joint err rad"):
+        table.add_column(col, justify="left" if col in ("policy", "task") else "right")
+    for r in results:
+        table.add_row(
+            Path(r["policy"]).name, r["task"], f"{r['avg_reward']:.3f}",
+            f"{r['avg_reward_alive']:.3f}", f"{r['distance']:.1f}", f"{r['speed']:.2f}",
+            f"{r['falls']}/{r['episodes']}", f"{r['time_survived']:.1f}", f"{r['joint_error']:.3f}",
+        )
+    out.print(table)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(results, indent=2))
+        out.print(f"wrote {json_out}")
+
+
 @app.command()
 def render(
     policy: Annotated[
-        Optional[str], typer.Argument(help="A policy file; omitted: the reference motion.")
+        Optional[Path], typer.Argument(help="A policy file; omitted: the reference motion.")
     ] = None,
     task: Annotated[str, typer.Option("--task", "-t", help="Task (terrain) to render on.")] = "flat",
     output: Annotated[Path, typer.Option("--output", "-o", help="Output .gif (or .mp4).")] = Path(
@@ -101,16 +197,35 @@ def render(
     seconds: Annotated[float, typer.Option(help="Seconds of simulated time.", min=0.1, max=100)] = 4.0,
     seed: Annotated[int, typer.Option(help="Terrain seed.")] = 0,
 ) -> None:
-    """Render the reference motion (or a policy) walking on a generated terrain."""
-    if policy is not None:
-        raise PlaidError(
-            f"rendering a policy ({policy}) needs the policy module, which this version of "
-            "plaid does not have yet; omit the policy to render the reference motion"
-        )
+    """Render a policy (or the reference motion) walking on a generated terrain."""
     from .sim.playback import render_reference
 
-    path = render_reference(output, task=task, seconds=seconds, seed=seed)
+    if policy is None:
+        path = render_reference(output, task=task, seconds=seconds, seed=seed)
+    else:
+        from .policy import artifact
+        from .policy.playback import render_policy
+
+        pol, _ = artifact.load_policy(policy)
+        path = render_policy(pol, output, task=task, seconds=seconds, seed=seed)
     out.print(f"wrote {path}")
+
+
+@models_app.command("show")
+def models_show(
+    path: Annotated[Path, typer.Argument(help="A policy or checkpoint file.")],
+    json_out: Annotated[bool, typer.Option("--json", help="Print the manifest as JSON.")] = False,
+) -> None:
+    """Print a policy file's manifest (after checking its format and content hash)."""
+    import json
+
+    from .policy import artifact
+
+    manifest = artifact.read_manifest(path)
+    if json_out:
+        out.print_json(json.dumps(manifest))
+    else:
+        out.print(artifact.manifest_table(manifest, path))
 
 
 def main() -> None:

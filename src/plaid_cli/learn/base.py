@@ -54,6 +54,11 @@ def torch_threads(n: int):
 class EpisodeStats:
     """Finished-episode figures since the last drain (for logging)."""
 
+    KEYS = (
+        "charts/episode_return", "charts/episode_length", "charts/reward_per_step",
+        "charts/fall_rate", "charts/episodes",
+    )
+
     def __init__(self):
         self.items: list[dict] = []
 

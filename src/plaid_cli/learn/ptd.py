@@ -1,0 +1,360 @@
+"""PTD: the paper's Positive-Temporal-Difference actor-critic (CACLA, Van Hasselt 2012).
+
+Reads top to bottom like the paper's method section (``plaid-paper.tex``, "we use the PTD
+update proposed by vanHasselt2012") with the original code's numbers (FACTS.md, "Learner
+(PTD / CACLA actor-critic)"):
+
+- *collection*: every env of the batched biped acts each step; with probability ε per env
+  per step the action is exploratory, the mean plus Gaussian noise of the policy's fixed,
+  state-independent std (normalised units; truncated at ``noise_truncation`` σ as the
+  code), otherwise the mean itself. ε anneals linearly 0.2 -> 0.1.
+- *replay*: transitions (obs, action, reward, next obs, terminal flag, exploratory flag)
+  go into a preallocated ring buffer (20,000 as the code). A time-limit truncation is
+  not terminal: its next obs is the episode's final observation, and the critic
+  bootstraps through it.
+- *updates*: one minibatch of 32 per 8 new samples (code), drawn uniformly from the
+  buffer. Critic: TD(0) regression toward ``y = r * reward_scale + γ V'(s') (1 - done)``
+  with a target critic ``V'`` copied every 500 updates (code). Actor: with
+  ``δ = y - V(s)``, regress the mean toward the *explored* action on the samples with
+  δ > 0 (advantage = 1[δ > 0], the paper's PTD); samples with δ <= 0 and non-exploratory
+  samples (action = mean: nothing to learn) give no actor gradient, as in CACLA.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from ..policy.networks import ActorCritic
+from ..sim.vec import StepResult, VecBiped
+from .base import Learner, LearnerSettings, torch_threads
+
+
+class PTDSettings(LearnerSettings):
+    """PTD hyperparameters; defaults are the paper's / original code's (FACTS.md)."""
+
+    steps_per_iterate: int = Field(32, ge=1, description="env steps (of all envs) per iterate")
+    buffer_size: int = Field(20_000, ge=1, description="replay capacity, samples (code)")
+    batch_size: int = Field(32, ge=1, description="samples per minibatch update (code)")
+    samples_per_update: int = Field(8, ge=1, description="new samples per update (code)")
+    learning_starts: int = Field(
+        1_000, ge=0, description="samples in the buffer before updates begin (not in paper)"
+    )
+    target_update: int = Field(500, ge=1, description="updates between target copies (code)")
+    actor_lr: float = Field(1e-4, gt=0, description="actor learning rate (code)")
+    critic_lr: float = Field(1e-3, gt=0, description="critic learning rate (code)")
+    weight_decay: float = Field(1e-5, ge=0, description="L2 weight decay (code)")
+    optimizer: Literal["sgd", "adam"] = Field(
+        "sgd", description="sgd with momentum (paper) or adam (original code)"
+    )
+    momentum: float = Field(0.9, ge=0, lt=1, description="SGD momentum (paper)")
+    reward_scale: float | None = Field(
+        None, gt=0, description="reward multiplier; None = 1 - gamma (code)"
+    )
+    epsilon_start: float = Field(0.2, ge=0, le=1, description="initial exploration rate")
+    epsilon_end: float = Field(0.1, ge=0, le=1, description="final exploration rate")
+    epsilon_anneal_samples: int = Field(
+        100_000, ge=1, description="samples (env transitions) over which ε anneals"
+    )
+    noise_truncation: float | None = Field(
+        3.0, gt=0, description="truncate exploration noise at this many σ; None = off"
+    )
+
+    @property
+    def scale(self) -> float:
+        """The reward multiplier in use (the code's 1 - γ unless set)."""
+        return self.reward_scale if self.reward_scale is not None else 1.0 - self.gamma
+
+
+class ReplayBuffer:
+    """Preallocated ring buffer of transitions (float32 tensors); keeps the newest
+    ``capacity`` samples."""
+
+    FIELDS = ("obs", "act", "rew", "next_obs", "done", "explored")
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int):
+        self.capacity = int(capacity)
+        self.obs = torch.zeros((capacity, obs_dim))
+        self.act = torch.zeros((capacity, act_dim))
+        self.rew = torch.zeros(capacity)
+        self.next_obs = torch.zeros((capacity, obs_dim))
+        self.done = torch.zeros(capacity)
+        self.explored = torch.zeros(capacity, dtype=torch.bool)
+        self.ptr = 0  # next row to write
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, **batch: torch.Tensor) -> None:
+        """Append n transitions (each field a tensor with n rows), overwriting the oldest."""
+        n = batch["obs"].shape[0]
+        if n > self.capacity:  # only the newest capacity rows survive
+            batch = {k: v[n - self.capacity :] for k, v in batch.items()}
+            n = self.capacity
+        first = min(n, self.capacity - self.ptr)
+        for k in self.FIELDS:
+            dst, src = getattr(self, k), batch[k]
+            dst[self.ptr : self.ptr + first] = src[:first]
+            if first < n:
+                dst[: n - first] = src[first:]
+        self.ptr = (self.ptr + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample_index(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        """n row indices, uniform with replacement over the stored samples."""
+        return torch.randint(0, self.size, (n,), generator=generator)
+
+    def ordered(self, name: str) -> torch.Tensor:
+        """A field's stored rows, oldest first."""
+        t = getattr(self, name)
+        if self.size < self.capacity:
+            return t[: self.size]
+        return torch.cat([t[self.ptr :], t[: self.ptr]])
+
+    def state_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {k: getattr(self, k)[: self.size].clone() for k in self.FIELDS}
+        out.update(ptr=self.ptr, size=self.size, capacity=self.capacity)
+        return out
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if int(state["capacity"]) != self.capacity:
+            raise ValueError(
+                f"replay capacity {state['capacity']} in the checkpoint, {self.capacity} here"
+            )
+        size = int(state["size"])
+        for k in self.FIELDS:
+            getattr(self, k)[:size] = state[k]
+        self.ptr, self.size = int(state["ptr"]), size
+
+
+class PTD(Learner):
+    """Positive-Temporal-Difference actor-critic with ε-exploration and a replay buffer."""
+
+    name = "ptd"
+
+    def __init__(self, policy: ActorCritic, env: VecBiped, settings: PTDSettings, seed: int = 0):
+        super().__init__(policy, env, settings, seed)
+        s = settings
+        # the std stays fixed in PTD: only the mean (actor) and the critic are optimised
+        self.actor_opt = self._make_opt(policy.actor.parameters(), s.actor_lr)
+        self.critic_opt = self._make_opt(policy.critic.parameters(), s.critic_lr)
+        self.target_critic = copy.deepcopy(policy.critic).requires_grad_(False)
+        self.buffer = ReplayBuffer(s.buffer_size, env.obs_dim, env.act_dim)
+        self.obs = torch.as_tensor(env.observe())
+        self.credit = 0  # new samples not yet paid for by an update
+        # preallocated minibatch
+        b = s.batch_size
+        self._b_obs = torch.zeros((b, env.obs_dim))
+        self._b_next = torch.zeros((b, env.obs_dim))
+        self._b_act = torch.zeros((b, env.act_dim))
+        self._b_rew, self._b_done = torch.zeros(b), torch.zeros(b)
+        self._b_expl = torch.zeros(b, dtype=torch.bool)
+
+    def _make_opt(self, params, lr: float) -> torch.optim.Optimizer:
+        s: PTDSettings = self.settings
+        if s.optimizer == "sgd":
+            return torch.optim.SGD(params, lr=lr, momentum=s.momentum, weight_decay=s.weight_decay)
+        return torch.optim.Adam(params, lr=lr, weight_decay=s.weight_decay)
+
+    # ------------------------------------------------------------ schedule
+    def epsilon(self, samples: int | None = None) -> float:
+        """Exploration probability after ``samples`` env transitions (default: now); linear
+        from epsilon_start to epsilon_end over epsilon_anneal_samples, then constant.
+        (Paper: 0.2 -> 0.1 over 100k iterations; one iteration = one sample here.)"""
+        s: PTDSettings = self.settings
+        n = self.samples if samples is None else samples
+        f = min(max(n / s.epsilon_anneal_samples, 0.0), 1.0)
+        return s.epsilon_start + f * (s.epsilon_end - s.epsilon_start)
+
+    @property
+    def updates_per_step(self) -> float:
+        """Minibatch updates per env step: num_envs / samples_per_update (32 envs -> 4)."""
+        s: PTDSettings = self.settings
+        return self.env.num_envs / s.samples_per_update
+
+    # ------------------------------------------------------------ collection
+    @torch.no_grad()
+    def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalised actions for obs (N, OBS_DIM) and which rows explored (ε-greedy around
+        the mean, truncated Gaussian noise of the fixed std); clamped to [-1, 1], the joint
+        range the env clips to, so the stored action is the applied one."""
+        s: PTDSettings = self.settings
+        g = self.generator
+        mean = self.policy.mean(obs)
+        explored = torch.rand(mean.shape[0], generator=g) < self.epsilon()
+        noise = torch.randn(mean.shape, generator=g)
+        if s.noise_truncation is not None:  # resample beyond the truncation (code: 3σ)
+            bad = noise.abs() > s.noise_truncation
+            while bad.any():
+                noise[bad] = torch.randn(int(bad.sum()), generator=g)
+                bad = noise.abs() > s.noise_truncation
+        a = torch.where(explored.unsqueeze(-1), mean + self.policy.std() * noise, mean)
+        return a.clamp_(-1.0, 1.0), explored
+
+    @staticmethod
+    def next_obs(r: StepResult) -> torch.Tensor:
+        """s' per env: the final observation where an episode ended (time limits bootstrap
+        through it; terminal rows do not bootstrap at all), else the new observation."""
+        if r.final_obs is None:
+            return torch.as_tensor(r.obs)
+        done = r.done[:, None]
+        return torch.as_tensor(np.where(done, r.final_obs, r.obs).astype(np.float32))
+
+    # ------------------------------------------------------------ iterate
+    def iterate(self) -> dict[str, float]:
+        s: PTDSettings = self.settings
+        env, pol = self.env, self.policy
+        T, N = s.steps_per_iterate, env.num_envs
+        t0 = time.perf_counter()
+        obs_seen = torch.zeros((T, N, env.obs_dim))
+        acc = {"critic": 0.0, "actor": 0.0, "explored": 0.0, "positive": 0.0, "value": 0.0}
+        n_upd = n_actor = 0
+        rew_sum = expl_sum = 0.0
+        t_update = 0.0
+        eps0 = self.epsilon()
+        obs = self.obs
+        for t in range(T):
+            a, explored = self.explore(obs)
+            r = env.step(pol.to_env(a).numpy())
+            rew = torch.as_tensor(r.reward, dtype=torch.float32)
+            self.buffer.add(
+                obs=obs, act=a, rew=rew, next_obs=self.next_obs(r),
+                done=torch.as_tensor(r.terminated, dtype=torch.float32), explored=explored,
+            )
+            self.stats.add(r.episodes)
+            obs_seen[t] = obs
+            rew_sum += float(rew.sum())
+            expl_sum += float(explored.sum())
+            obs = torch.as_tensor(r.obs)
+            self.samples += N
+            if len(self.buffer) >= max(s.learning_starts, s.batch_size):
+                self.credit += N
+            if self.credit >= s.samples_per_update:
+                tu = time.perf_counter()
+                with torch_threads(s.update_threads):
+                    while self.credit >= s.samples_per_update:
+                        self.credit -= s.samples_per_update
+                        m = self.update()
+                        n_upd += 1
+                        n_actor += m["actor_samples"] > 0
+                        for k in acc:
+                            acc[k] += m[k]
+                t_update += time.perf_counter() - tu
+        self.obs = obs
+        pol.update_norm(obs_seen)  # fold the new observations into the input statistics
+        dt = time.perf_counter() - t0
+        metrics = {
+            "losses/critic": acc["critic"] / max(n_upd, 1),
+            "losses/actor": acc["actor"] / max(n_actor, 1),
+            "losses/positive_fraction": acc["positive"] / max(acc["explored"], 1.0),
+            "losses/value": acc["value"] / max(n_upd, 1),
+            "losses/minibatches": float(n_upd),
+        }
+        metrics.update(self.stats.drain())
+        metrics.update(
+            {
+                "charts/epsilon": eps0,
+                "charts/explored_fraction": expl_sum / (T * N),
+                "charts/samples_per_s": T * N / dt,
+                "charts/update_fraction": t_update / dt,
+                "charts/buffer_size": float(len(self.buffer)),
+                "charts/std": float(pol.std().mean()),
+                "charts/mean_reward": rew_sum / (T * N),
+            }
+        )
+        return metrics
+
+    # ------------------------------------------------------------ updates
+    @torch.no_grad()
+    def td_target(self, rew: torch.Tensor, next_obs: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        """y = r * reward_scale + γ V'(s') (1 - done), V' the target critic (code)."""
+        s: PTDSettings = self.settings
+        c, t = self.policy._inputs(next_obs)
+        v_next = self.target_critic(c, t).squeeze(-1)
+        return rew * s.scale + s.gamma * v_next * (1.0 - done)
+
+    def _critic_step(
+        self, obs: torch.Tensor, rew: torch.Tensor, next_obs: torch.Tensor, done: torch.Tensor
+    ) -> tuple[float, torch.Tensor, torch.Tensor]:
+        """One TD(0) regression step of the critic (loss ½(y - V(s))², paper eq.).
+        Returns the loss, δ = y - V(s) before the step, and V(s)."""
+        y = self.td_target(rew, next_obs, done)
+        v = self.policy.value(obs)
+        loss = 0.5 * ((y - v) ** 2).mean()
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        v = v.detach()
+        return float(loss.detach()), y - v, v
+
+    def _actor_step(self, obs: torch.Tensor, act: torch.Tensor, positive: torch.Tensor) -> float:
+        """One regression step of the mean toward ``act`` on the rows where ``positive``
+        (explored and δ > 0: the PTD advantage 1[δ > 0]); MSE over those rows only.
+        Returns the loss (0.0, and no step, when no row is positive)."""
+        if not bool(positive.any()):
+            return 0.0
+        o, a = obs[positive], act[positive]
+        loss = ((self.policy.mean(o) - a) ** 2).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return float(loss.detach())
+
+    def update(self, index: torch.Tensor | None = None) -> dict[str, float]:
+        """One minibatch update (critic, then actor from the same δ, as CACLA) on buffer
+        rows ``index`` (default: batch_size uniform draws); copies the target critic every
+        target_update updates."""
+        s: PTDSettings = self.settings
+        buf = self.buffer
+        if index is None:
+            index = buf.sample_index(s.batch_size, self.generator)
+        if index.shape[0] == s.batch_size:  # gather into the preallocated minibatch
+            obs = torch.index_select(buf.obs, 0, index, out=self._b_obs)
+            nxt = torch.index_select(buf.next_obs, 0, index, out=self._b_next)
+            act = torch.index_select(buf.act, 0, index, out=self._b_act)
+            rew = torch.index_select(buf.rew, 0, index, out=self._b_rew)
+            done = torch.index_select(buf.done, 0, index, out=self._b_done)
+            expl = torch.index_select(buf.explored, 0, index, out=self._b_expl)
+        else:
+            obs, nxt, act = buf.obs[index], buf.next_obs[index], buf.act[index]
+            rew, done, expl = buf.rew[index], buf.done[index], buf.explored[index]
+        c_loss, delta, v = self._critic_step(obs, rew, nxt, done)
+        positive = expl & (delta > 0)
+        a_loss = self._actor_step(obs, act, positive)
+        self.updates += 1
+        if self.updates % s.target_update == 0:
+            self.target_critic.load_state_dict(self.policy.critic.state_dict())
+        return {
+            "critic": c_loss, "actor": a_loss, "value": float(v.mean()),
+            "explored": float(expl.sum()), "positive": float(positive.sum()),
+            "actor_samples": float(positive.sum()),
+        }
+
+    # ------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "actor_optimizer": self.actor_opt.state_dict(),
+            "critic_optimizer": self.critic_opt.state_dict(),
+            "target_critic": {k: v.clone() for k, v in self.target_critic.state_dict().items()},
+            "buffer": self.buffer.state_dict(),
+            "samples": self.samples,
+            "updates": self.updates,
+            "credit": self.credit,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor_opt.load_state_dict(state["actor_optimizer"])
+        self.critic_opt.load_state_dict(state["critic_optimizer"])
+        self.target_critic.load_state_dict(state["target_critic"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.samples = int(state["samples"])
+        self.updates = int(state["updates"])
+        self.credit = int(state["credit"])
+        self.generator.set_state(state["generator"])

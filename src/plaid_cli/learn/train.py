@@ -1,0 +1,296 @@
+"""``plaid train``: train a policy by RL on one or more tasks, with checkpoints and resume.
+
+Files next to the output ``OUT.pt``:
+
+- ``OUT.ckpt.pt`` — the latest checkpoint (policy, optimiser, counters, random streams),
+  written atomically every ``checkpoint_every_s`` seconds, on Ctrl-C / SIGTERM, and
+  removed once ``OUT.pt`` is in place. ``--resume`` continues from it with nothing lost
+  but the episodes in flight (they restart).
+- ``OUT.metrics.jsonl`` and ``OUT.metrics.csv`` — one row per update (``charts/...``,
+  ``losses/...``), appended on resume; TensorBoard events too when it is installed.
+
+With several tasks the envs are split across them (the paper's MultiTasker baseline);
+``init`` (``--from``) fine-tunes an existing policy (the transfer step of PLAID).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import signal
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError, PlaidError
+from ..policy import artifact
+from ..policy.networks import ActorCritic, NetworkSpec
+from ..sim.rewards import RewardConfig
+from ..sim.tasks import get_task
+from ..sim.vec import VecBiped
+from .base import EpisodeStats, make_settings
+
+
+class Interrupted(PlaidError):
+    """Training stopped by Ctrl-C or SIGTERM after saving a checkpoint."""
+
+    exit_code = 130
+
+
+def learners() -> dict[str, tuple[type, type]]:
+    """name -> (Learner class, Settings class)."""
+    from .ppo import PPO, PPOSettings
+
+    out = {"ppo": (PPO, PPOSettings)}
+    try:
+        from .ptd import PTD, PTDSettings
+
+        out["ptd"] = (PTD, PTDSettings)
+    except ImportError:  # pragma: no cover - while the PTD module is being written
+        pass
+    return out
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run's result (and the output place)."""
+
+    out: Path
+    tasks: list[str] = field(default_factory=lambda: ["flat"])
+    algo: str = "ppo"
+    samples: int = 2_000_000
+    seed: int = 0
+    init: Path | None = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    features: tuple[str, ...] | None = None  # None: ("character",) or the init's
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    checkpoint_every_s: float = 60.0
+    eval_episodes: int = 5
+    eval_seconds: float = 10.0
+    command: str | None = None
+    lineage: dict[str, Any] = field(default_factory=dict)
+
+
+def paths(out: Path) -> dict[str, Path]:
+    stem = out.name[: -len(".pt")] if out.name.endswith(".pt") else out.name
+    return {
+        "checkpoint": out.with_name(stem + ".ckpt.pt"),
+        "jsonl": out.with_name(stem + ".metrics.jsonl"),
+        "csv": out.with_name(stem + ".metrics.csv"),
+        "tb": out.with_name(stem + ".tb"),
+    }
+
+
+class MetricsLog:
+    """Append-only JSONL + CSV (+ TensorBoard if installed) of the per-update metrics."""
+
+    def __init__(self, files: dict[str, Path]):
+        self.jsonl = open(files["jsonl"], "a", buffering=1)
+        self.csv_path = files["csv"]
+        self._csv_keys: list[str] | None = None
+        if self.csv_path.exists() and self.csv_path.stat().st_size:
+            with open(self.csv_path) as f:
+                self._csv_keys = next(csv.reader(f), None)
+        self.csv = open(self.csv_path, "a", newline="", buffering=1)
+        try:  # optional
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(files["tb"]))
+        except Exception:
+            self.tb = None
+
+    def write(self, row: dict[str, float]) -> None:
+        self.jsonl.write(json.dumps(row) + "\n")
+        if self._csv_keys is None:  # fixed columns: episode figures may be absent at first
+            head = ["samples", "updates", "wall_s", *EpisodeStats.KEYS]
+            self._csv_keys = head + sorted(k for k in row if k not in head)
+            csv.writer(self.csv).writerow(self._csv_keys)
+        csv.writer(self.csv).writerow([row.get(k, "") for k in self._csv_keys])
+        if self.tb is not None:
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and k != "samples":
+                    self.tb.add_scalar(k, v, row["samples"])
+
+    def close(self) -> None:
+        self.jsonl.close()
+        self.csv.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+@contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (a scheduler's kill) takes the same clean path as Ctrl-C."""
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _policy_for(cfg: TrainConfig) -> tuple[ActorCritic, list[str]]:
+    """A fresh policy, or the init (--from) policy; returns it and its lineage parents."""
+    if cfg.init is None:
+        spec = NetworkSpec(features=tuple(cfg.features or ("character",)))
+        return ActorCritic(spec), []
+    policy, manifest = artifact.load_policy(cfg.init)
+    if cfg.features is not None and tuple(cfg.features) != policy.spec.features:
+        raise ConfigError(
+            f"--from {cfg.init} reads features {list(policy.spec.features)}, but "
+            f"{list(cfg.features)} were asked for; add inputs with `plaid inject` first"
+        )
+    return policy, [manifest["sha256"]]
+
+
+def _split_tasks(tasks: list[str], n: int) -> list[str]:
+    """Envs split across tasks as evenly as possible (env i gets task i mod k)."""
+    return [tasks[i % len(tasks)] for i in range(n)]
+
+
+def train(
+    cfg: TrainConfig,
+    resume: bool = False,
+    force: bool = False,
+    on_update: Callable[[dict], None] | None = None,
+) -> dict:
+    """Run (or resume) a training run; returns the final artifact's manifest."""
+    if cfg.algo not in learners():
+        raise ConfigError(f"unknown learner {cfg.algo!r}; choose one of {sorted(learners())}")
+    for t in cfg.tasks:
+        get_task(t)
+    learner_cls, settings_cls = learners()[cfg.algo]
+    settings = make_settings(settings_cls, cfg.settings, cfg.algo)
+    files = paths(cfg.out)
+    ckpt = files["checkpoint"]
+    if ckpt.exists() and not resume and not force:
+        raise PlaidError(
+            f"{ckpt} holds an interrupted run of {cfg.out}; rerun with --resume to continue "
+            "it, or --force to discard it and start over"
+        )
+    if resume and not ckpt.exists():
+        if cfg.out.exists():
+            return artifact.read_manifest(cfg.out)  # finished already: nothing to do
+        resume = False
+    if not resume:
+        for key in ("jsonl", "csv"):
+            files[key].unlink(missing_ok=True)
+    cfg.out.parent.mkdir(parents=True, exist_ok=True)
+
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+    env = VecBiped(
+        settings.num_envs, _split_tasks(cfg.tasks, settings.num_envs), reward=cfg.reward,
+        seed=cfg.seed,
+    )
+    elapsed = 0.0
+    if resume:
+        policy, ck_manifest, extra = artifact.load_checkpoint(ckpt)
+        parents = ck_manifest["lineage"]["parents"]
+        for rng, state in zip(env.rngs, extra["env_rngs"]):
+            rng.bit_generator.state = state
+        env.reset_all()
+        learner = learner_cls(policy, env, settings, seed=cfg.seed)
+        learner.load_state_dict(extra["learner"])
+        elapsed = float(extra["elapsed"])
+    else:
+        policy, parents = _policy_for(cfg)
+        learner = learner_cls(policy, env, settings, seed=cfg.seed)
+
+    def manifest_fields() -> dict[str, Any]:
+        return dict(
+            tasks=list(cfg.tasks), learner=cfg.algo, settings=settings.model_dump(mode="json"),
+            samples=int(learner.samples), wall_time_s=round(elapsed, 2),
+            lineage={"parents": parents, **cfg.lineage},
+            **({"command": cfg.command} if cfg.command else {}),
+        )
+
+    def checkpoint() -> None:
+        extra = {
+            "learner": learner.state_dict(),
+            "env_rngs": [rng.bit_generator.state for rng in env.rngs],
+            "elapsed": elapsed,
+        }
+        artifact.save_checkpoint(ckpt, policy, extra, **manifest_fields())
+
+    log = MetricsLog(files)
+    last_ckpt = time.monotonic()
+    t_start = time.monotonic() - elapsed
+    try:
+        with _sigterm_as_interrupt():
+            while learner.samples < cfg.samples:
+                metrics = learner.iterate()
+                elapsed = time.monotonic() - t_start
+                row = {"samples": learner.samples, "updates": learner.updates,
+                       "wall_s": round(elapsed, 3), **metrics}
+                log.write(row)
+                if on_update is not None:
+                    on_update(row)
+                if time.monotonic() - last_ckpt >= cfg.checkpoint_every_s:
+                    checkpoint()
+                    last_ckpt = time.monotonic()
+    except KeyboardInterrupt:
+        elapsed = time.monotonic() - t_start
+        checkpoint()
+        raise Interrupted(
+            f"interrupted at {learner.samples:,} samples; checkpoint saved to {ckpt}. "
+            f"Rerun the same command with --resume to continue."
+        ) from None
+    finally:
+        log.close()
+        env.close()
+
+    evaluation = {}
+    if cfg.eval_episodes > 0:
+        from ..evaluate import evaluate
+
+        for t in cfg.tasks:
+            r = evaluate(policy, t, episodes=cfg.eval_episodes, seconds=cfg.eval_seconds,
+                         reward=cfg.reward)
+            r.pop("per_episode", None)
+            evaluation[t] = r
+    manifest = artifact.save_policy(cfg.out, policy, evaluation=evaluation, **manifest_fields())
+    ckpt.unlink(missing_ok=True)
+    return manifest
+
+
+def parse_set(items: list[str] | None) -> dict[str, Any]:
+    """``key=value`` learner overrides; values parsed as JSON where they parse."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected key=value, e.g. --set lr=1e-4")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def fmt_eta(seconds: float) -> str:
+    if not math.isfinite(seconds) or seconds < 0:
+        return "?"
+    m, s = divmod(int(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+
+
+def command_line() -> str:
+    import shlex
+
+    return " ".join(["plaid", *map(shlex.quote, sys.argv[1:])])

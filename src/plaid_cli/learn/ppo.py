@@ -119,7 +119,7 @@ class PPO(Learner):
             {
                 "charts/samples_per_s": T * N / dt,
                 "charts/collect_fraction": t_collect / dt,
-                "charts/std": float(pol.std().mean()),
+                "charts/std": float(pol.std().mean().detach()),
                 "charts/mean_reward": float(rew_buf.mean()),
             }
         )

@@ -264,7 +264,7 @@ class PTD(Learner):
                 "charts/samples_per_s": T * N / dt,
                 "charts/update_fraction": t_update / dt,
                 "charts/buffer_size": float(len(self.buffer)),
-                "charts/std": float(pol.std().mean()),
+                "charts/std": float(pol.std().detach().mean()),
                 "charts/mean_reward": rew_sum / (T * N),
             }
         )
@@ -272,7 +272,9 @@ class PTD(Learner):
 
     # ------------------------------------------------------------ updates
     @torch.no_grad()
-    def td_target(self, rew: torch.Tensor, next_obs: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+    def td_target(
+        self, rew: torch.Tensor, next_obs: torch.Tensor, done: torch.Tensor
+    ) -> torch.Tensor:
         """y = r * reward_scale + γ V'(s') (1 - done), V' the target critic (code)."""
         s: PTDSettings = self.settings
         c, t = self.policy._inputs(next_obs)

@@ -207,6 +207,7 @@ def train(
         learner = learner_cls(policy, env, settings, seed=cfg.seed)
         learner.load_state_dict(extra["learner"])
         elapsed = float(extra["elapsed"])
+        _truncate_metrics(files, learner.samples)  # rows logged after it (kill -9) redo
     else:
         policy, parents = _policy_for(cfg)
         learner = learner_cls(policy, env, settings, seed=cfg.seed)
@@ -266,6 +267,24 @@ def train(
     manifest = artifact.save_policy(cfg.out, policy, evaluation=evaluation, **manifest_fields())
     ckpt.unlink(missing_ok=True)
     return manifest
+
+
+def _truncate_metrics(files: dict[str, Path], samples: int) -> None:
+    """Keep the metrics rows up to a checkpoint's sample count (atomically rewritten)."""
+    import os
+
+    for key in ("jsonl", "csv"):
+        f = files[key]
+        if not f.exists():
+            continue
+        lines = f.read_text().splitlines(keepends=True)
+        if key == "jsonl":
+            keep = [ln for ln in lines if ln.strip() and json.loads(ln)["samples"] <= samples]
+        else:
+            keep = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= samples]
+        tmp = f.with_name(f.name + ".tmp")
+        tmp.write_text("".join(keep))
+        os.replace(tmp, f)
 
 
 def parse_set(items: list[str] | None) -> dict[str, Any]:

@@ -95,7 +95,8 @@ def test_round_trip_outputs_manifest_and_norm(tmp_path, spec):
     for key, value in fields.items():
         if key != "lineage":
             assert manifest[key] == value
-    assert manifest["lineage"] == {"parents": ["ab" * 32], "step": "learn-flat", "curriculum": None}
+    assert manifest["lineage"] == {"parents": ["ab" * 32], "step": "learn-flat", "curriculum": None,
+                                   "experts": {}, "injected": []}
     assert manifest["format_version"] == FORMAT_VERSION
     assert manifest["plaid_version"] == plaid_cli.__version__
     assert manifest["kind"] == "policy"
@@ -113,7 +114,8 @@ def test_round_trip_outputs_manifest_and_norm(tmp_path, spec):
 def test_defaults_filled_and_unknown_fields_rejected(tmp_path):
     m = save_policy(tmp_path / "p.pt", ActorCritic(SMALL))
     assert m["tasks"] == [] and m["samples"] == 0 and m["evaluation"] == {}
-    assert m["lineage"] == {"parents": [], "step": None, "curriculum": None}
+    assert m["lineage"] == {"parents": [], "step": None, "curriculum": None, "experts": {},
+                            "injected": []}
     assert m["created"].endswith("+00:00") and m["command"]
     with pytest.raises(TypeError, match="tsaks"):
         save_policy(tmp_path / "q.pt", ActorCritic(SMALL), tsaks=["flat"])

@@ -211,6 +211,91 @@ def render(
     out.print(f"wrote {path}")
 
 
+@app.command()
+def inject(
+    policy: Annotated[Path, typer.Argument(help="The policy to add inputs to.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="New policy file (.pt).")],
+    features: Annotated[str, typer.Option(help="Feature groups to add (comma-separated).")] = "terrain",
+    init: Annotated[
+        str, typer.Option(help="zero: function kept exactly (paper); small: 0.01 x random (code).")
+    ] = "zero",
+    seed: Annotated[int, typer.Option(help="Seed of the new branch's random init.")] = 0,
+) -> None:
+    """Input injection: a policy that also reads new features and computes the same function."""
+    from .learn.train import command_line
+    from .policy import artifact
+    from .policy.inject import inject as do_inject
+
+    pol, manifest = artifact.load_policy(policy)
+    new = do_inject(pol, _csv(features), init=init, seed=seed)
+    m = artifact.save_policy(
+        output, new, tasks=manifest["tasks"], learner=manifest["learner"],
+        settings=manifest["settings"], samples=manifest["samples"],
+        wall_time_s=manifest["wall_time_s"], command=command_line(),
+        lineage={"parents": [manifest["sha256"]], "injected": _csv(features)},
+    )
+    out.print(f"wrote {output}  (reads {', '.join(new.spec.features)}; parent "
+              f"{manifest['sha256'][:12]}, sha256 {m['sha256'][:12]})")
+
+
+def _parse_experts(items: list[str]) -> list[tuple[str, Path]]:
+    """``task=file.pt`` or ``file.pt`` (its task read from its manifest)."""
+    from .policy import artifact
+
+    out_ = []
+    for item in items:
+        if "=" in item:
+            task, path = item.split("=", 1)
+            out_.append((task, Path(path)))
+            continue
+        m = artifact.read_manifest(item)
+        if len(m["tasks"]) != 1:
+            raise PlaidError(
+                f"expert {item} was trained on tasks {m['tasks']}; say which task it is the "
+                f"expert of: --experts TASK={item}"
+            )
+        out_.append((m["tasks"][0], Path(item)))
+    return out_
+
+
+@app.command()
+def distill(
+    experts: Annotated[
+        list[str], typer.Option(help="Experts: task=policy.pt (or policy.pt: its own task).")
+    ],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Student policy file (.pt).")],
+    init: Annotated[
+        Optional[Path], typer.Option(help="Student's initial policy (default: newest expert).")
+    ] = None,
+    samples: Annotated[int, typer.Option(help="Environment samples.", min=1)] = 300_000,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    set_: Annotated[
+        Optional[list[str]],
+        typer.Option("--set", help="Distillation setting key=value, e.g. --set loss=kl."),
+    ] = None,
+    resume: Annotated[bool, typer.Option(help="Continue an interrupted run.")] = False,
+    force: Annotated[bool, typer.Option(help="Discard an interrupted run's checkpoint.")] = False,
+    eval_episodes: Annotated[int, typer.Option(help="Evaluation episodes per task (0: none).", min=0)] = 5,
+) -> None:
+    """Multi-task DAgger distillation of task experts into one student policy."""
+    from .learn.train import TrainConfig, command_line, parse_set, train as run_train
+    from .ui import TrainProgress
+
+    exp = _parse_experts(experts)
+    cfg = TrainConfig(
+        out=output, tasks=[t for t, _ in exp], algo="distill", samples=samples, seed=seed,
+        init=init, settings=parse_set(set_), experts=exp, eval_episodes=eval_episodes,
+        command=command_line(),
+    )
+    with TrainProgress(err, samples, title=f"distill {','.join(t for t, _ in exp)}") as progress:
+        manifest = run_train(cfg, resume=resume, force=force, on_update=progress.update)
+    out.print(f"wrote {output}  (sha256 {manifest['sha256'][:12]}, {manifest['samples']:,} samples, "
+              f"{manifest['wall_time_s']:.0f} s)")
+    for t, r in manifest.get("evaluation", {}).items():
+        out.print(f"  {t}: avg reward {r['avg_reward']:.3f}, speed {r['speed']:.2f} m/s, "
+                  f"falls {r['falls']}/{r['episodes']}")
+
+
 @models_app.command("show")
 def models_show(
     path: Annotated[Path, typer.Argument(help="A policy or checkpoint file.")],
@@ -228,6 +313,27 @@ def models_show(
         out.print(artifact.manifest_table(manifest, path))
 
 
+def _expand_nargs(argv: list[str], flag: str) -> list[str]:
+    """Let ``--experts a.pt b.pt`` mean ``--experts a.pt --experts b.pt`` (click options
+    take one value each; the paper-style command line lists the experts after one flag)."""
+    out_: list[str] = []
+    i = 0
+    while i < len(argv):
+        out_.append(argv[i])
+        if argv[i] == flag:
+            i += 1
+            first = True
+            while i < len(argv) and not argv[i].startswith("-"):
+                if not first:
+                    out_.append(flag)
+                out_.append(argv[i])
+                first = False
+                i += 1
+            continue
+        i += 1
+    return out_
+
+
 def main() -> None:
     """Entry point: user errors become one paragraph and a non-zero exit, never a traceback.
 
@@ -235,7 +341,7 @@ def main() -> None:
     plaid's own user-facing error; anything else is a bug and says so.
     """
     try:
-        app()
+        app(args=_expand_nargs(sys.argv[1:], "--experts"))
     except PlaidError as exc:
         err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)

@@ -48,7 +48,9 @@ def learners() -> dict[str, tuple[type, type]]:
     """name -> (Learner class, Settings class)."""
     from .ppo import PPO, PPOSettings
 
-    out = {"ppo": (PPO, PPOSettings)}
+    from .distill import DistillSettings, Distiller
+
+    out = {"ppo": (PPO, PPOSettings), "distill": (Distiller, DistillSettings)}
     try:
         from .ptd import PTD, PTDSettings
 
@@ -76,6 +78,8 @@ class TrainConfig:
     eval_seconds: float = 10.0
     command: str | None = None
     lineage: dict[str, Any] = field(default_factory=dict)
+    #: distillation (algo "distill"): (task, expert file); init is the student's start
+    experts: list[tuple[str, Path]] = field(default_factory=list)
 
 
 def paths(out: Path) -> dict[str, Path]:
@@ -157,6 +161,26 @@ def _policy_for(cfg: TrainConfig) -> tuple[ActorCritic, list[str]]:
     return policy, [manifest["sha256"]]
 
 
+def _distill_parts(cfg: TrainConfig):
+    """Experts (loaded, checked) and the student's init file for a distillation."""
+    from .distill import Expert, check_experts
+
+    if not cfg.experts:
+        raise ConfigError("distillation needs at least one expert (--experts task=file.pt)")
+    experts = []
+    for task, path in cfg.experts:
+        get_task(task)
+        pol, man = artifact.load_policy(path)
+        experts.append(Expert(task, pol, man["sha256"]))
+    init = cfg.init
+    if init is None:  # the paper: the student starts from the most recent policy
+        init = max((p for _, p in cfg.experts), key=lambda p: artifact.read_manifest(p)["created"])
+    student, man = artifact.load_policy(init)
+    check_experts(student, experts, str(init))
+    parents = list(dict.fromkeys([e.sha256 for e in experts] + [man["sha256"]]))
+    return experts, student, parents
+
+
 def _split_tasks(tasks: list[str], n: int) -> list[str]:
     """Envs split across tasks as evenly as possible (env i gets task i mod k)."""
     return [tasks[i % len(tasks)] for i in range(n)]
@@ -174,6 +198,17 @@ def train(
     for t in cfg.tasks:
         get_task(t)
     learner_cls, settings_cls = learners()[cfg.algo]
+    distill = cfg.algo == "distill"
+    if distill:
+        experts, student, parents = _distill_parts(cfg)
+        cfg.tasks = [t for t, _ in cfg.experts]
+        cfg.lineage = {**cfg.lineage, "experts": {e.task: e.sha256 for e in experts}}
+
+    def make_learner(policy):
+        if distill:
+            return learner_cls(policy, experts, env, settings, seed=cfg.seed)
+        return learner_cls(policy, env, settings, seed=cfg.seed)
+
     settings = make_settings(settings_cls, cfg.settings, cfg.algo)
     files = paths(cfg.out)
     ckpt = files["checkpoint"]
@@ -204,13 +239,16 @@ def train(
         for rng, state in zip(env.rngs, extra["env_rngs"]):
             rng.bit_generator.state = state
         env.reset_all()
-        learner = learner_cls(policy, env, settings, seed=cfg.seed)
+        learner = make_learner(policy)
         learner.load_state_dict(extra["learner"])
         elapsed = float(extra["elapsed"])
         _truncate_metrics(files, learner.samples)  # rows logged after it (kill -9) redo
     else:
-        policy, parents = _policy_for(cfg)
-        learner = learner_cls(policy, env, settings, seed=cfg.seed)
+        if distill:
+            policy = student
+        else:
+            policy, parents = _policy_for(cfg)
+        learner = make_learner(policy)
 
     def manifest_fields() -> dict[str, Any]:
         return dict(

@@ -75,7 +75,10 @@ _CALLER_FIELDS: dict[str, Callable[[], Any]] = {
     "lineage": dict,
     "command": lambda: shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]),
 }
-_LINEAGE_KEYS = ("parents", "step", "curriculum")
+#: parents: hashes of the policies this one was made from; step / curriculum: the run step
+#: that made it; experts: {task: hash} of a distillation's experts; injected: the feature
+#: groups an input injection added
+_LINEAGE_KEYS = ("parents", "step", "curriculum", "experts", "injected")
 
 
 # --------------------------------------------------------------------------- hashing
@@ -142,7 +145,8 @@ def _policy_manifest(
             f"unknown manifest field(s) {unknown}; callers may pass {sorted(_CALLER_FIELDS)}"
         )
     given = {k: (fields[k] if k in fields else make()) for k, make in _CALLER_FIELDS.items()}
-    lineage = {"parents": [], "step": None, "curriculum": None, **(given["lineage"] or {})}
+    lineage = {"parents": [], "step": None, "curriculum": None, "experts": {}, "injected": [],
+               **(given["lineage"] or {})}
     extra_lineage = sorted(set(lineage) - set(_LINEAGE_KEYS))
     if extra_lineage:
         raise TypeError(f"unknown lineage field(s) {extra_lineage}; known: {_LINEAGE_KEYS}")
@@ -179,6 +183,8 @@ def _policy_manifest(
             "parents": [str(p) for p in lineage["parents"]],
             "step": None if lineage["step"] is None else str(lineage["step"]),
             "curriculum": None if lineage["curriculum"] is None else str(lineage["curriculum"]),
+            "experts": {str(k): str(v) for k, v in dict(lineage["experts"]).items()},
+            "injected": [str(f) for f in lineage["injected"]],
         },
         "command": str(given["command"]),
     }

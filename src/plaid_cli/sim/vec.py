@@ -149,6 +149,12 @@ class VecBiped:
         """Restart env i's random stream (the Gym env's ``reset(seed=...)``)."""
         self.rngs[i] = np.random.default_rng(seed)
 
+    def set_task(self, i: int, task: str | TaskSpec) -> None:
+        """Give env i another task; it takes effect at env i's next reset."""
+        spec = get_task(task)
+        self.tasks[i] = spec
+        self._terrain_params[i] = spec.terrain_params()
+
     def reset_all(self, seed: int | None = None) -> np.ndarray:
         """Start a new episode in every env; with seed, restart env i's stream at seed + i.
 

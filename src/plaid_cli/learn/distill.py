@@ -1,0 +1,280 @@
+"""Multi-task DAgger distillation of experts into one student (Berseth et al. 2018, 4.2).
+
+- The batched env's envs are split across the experts' tasks (uniformly, or
+  ``prioritised``: more envs for the tasks where the student is furthest from its expert).
+- In each env, the action applied comes from that task's expert with probability beta,
+  else from the student; beta is annealed 1 -> 0 over ``anneal_updates`` gradient updates
+  (paper: 10,000), and the exploration noise is annealed with it.
+- The training target is always the task expert's action *mean* for the visited state
+  (MSE on the mean, the paper; or ``loss="kl"``, the KL divergence between the expert's and
+  the student's Gaussians, the paper's named future work). The critic is regressed toward
+  the expert critic's value in the same step.
+- Samples go to an aggregate buffer (DAgger's data aggregation, bounded to the most recent
+  ``buffer_size``) from which minibatches are drawn.
+- Experts may read fewer features than the student (a blind flat expert and a sighted
+  incline expert into a sighted student): each network selects its own groups from one
+  observation. A student that cannot read a feature an expert reads is refused.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from ..errors import ConfigError
+from ..policy.networks import ActorCritic
+from ..sim.vec import VecBiped
+from .base import EpisodeStats, LearnerSettings, torch_threads
+
+
+class DistillSettings(LearnerSettings):
+    """DAgger distillation settings."""
+
+    horizon: int = Field(32, ge=1, description="env steps per env per iteration")
+    updates_per_iter: int = Field(16, ge=1, description="gradient steps per iteration")
+    minibatch: int = Field(512, ge=8, description="samples per gradient step")
+    lr: float = Field(3e-4, gt=0, description="Adam learning rate")
+    anneal_updates: int = Field(10_000, ge=1, description="updates for beta 1 -> 0 (paper)")
+    noise: float = Field(1.0, ge=0, description="exploration std, x the acting policy's std, x beta")
+    loss: Literal["mse", "kl"] = Field("mse", description="mse on the mean (paper) or kl")
+    critic_coef: float = Field(0.5, ge=0, description="weight of the critic regression")
+    buffer_size: int = Field(100_000, ge=1000, description="aggregated samples kept")
+    weighting: Literal["uniform", "prioritised"] = "uniform"
+    min_share: float = Field(0.25, ge=0, le=1, description="prioritised: floor, x uniform share")
+
+
+@dataclass
+class Expert:
+    task: str
+    policy: ActorCritic
+    sha256: str
+
+
+def check_experts(student: ActorCritic, experts: list[Expert], student_name: str) -> None:
+    """The student must read every feature its experts read; one expert per task."""
+    tasks = [e.task for e in experts]
+    if len(set(tasks)) != len(tasks):
+        raise ConfigError(f"one expert per task, got tasks {tasks}")
+    for e in experts:
+        missing = [f for f in e.policy.spec.features if f not in student.spec.features]
+        if missing:
+            raise ConfigError(
+                f"the student ({student_name}) reads {list(student.spec.features)} but the "
+                f"{e.task} expert reads {list(e.policy.spec.features)}: it cannot imitate "
+                f"an expert that sees {missing}. Inject them first, e.g. "
+                f"`plaid inject {student_name} --features {','.join(missing)} -o student.pt`"
+            )
+        if e.policy.action_mid.shape != student.action_mid.shape or not torch.equal(
+            e.policy.action_half, student.action_half
+        ):
+            raise ConfigError(
+                f"the {e.task} expert's action space differs from the student's "
+                f"({tuple(e.policy.action_mid.shape)} vs {tuple(student.action_mid.shape)})"
+            )
+
+
+def beta_schedule(update: int, anneal_updates: int) -> float:
+    """Probability of acting with the expert: 1 at update 0, linearly to 0."""
+    return float(max(0.0, 1.0 - update / anneal_updates))
+
+
+def distill_loss(
+    student_mean: torch.Tensor, expert_mean: torch.Tensor, student_std: torch.Tensor,
+    expert_std: torch.Tensor, kind: str,
+) -> torch.Tensor:
+    """MSE between the means, or KL(expert || student) of the diagonal Gaussians."""
+    if kind == "mse":
+        return ((student_mean - expert_mean) ** 2).mean()
+    var_s, var_e = student_std**2, expert_std**2
+    kl = torch.log(student_std / expert_std) + (var_e + (expert_mean - student_mean) ** 2) / (
+        2 * var_s
+    ) - 0.5
+    return kl.sum(-1).mean()
+
+
+def allocation(losses: np.ndarray, n_envs: int, min_share: float) -> np.ndarray:
+    """Envs per task ∝ recent loss, each at least min_share of the uniform share."""
+    k = len(losses)
+    w = np.maximum(np.nan_to_num(losses, nan=1.0), 1e-12)
+    w = w / w.sum()
+    w = np.maximum(w, min_share / k)
+    w = w / w.sum()
+    counts = np.floor(w * n_envs).astype(int)
+    counts = np.maximum(counts, 1)
+    while counts.sum() > n_envs:
+        counts[np.argmax(counts)] -= 1
+    while counts.sum() < n_envs:
+        counts[np.argmax(w * n_envs - counts)] += 1
+    return counts
+
+
+class Distiller:
+    """DAgger distillation; the same ``iterate``/``state_dict`` interface as the learners."""
+
+    name = "distill"
+
+    def __init__(
+        self, student: ActorCritic, experts: list[Expert], env: VecBiped,
+        settings: DistillSettings, seed: int = 0,
+    ):
+        self.policy = student
+        self.experts = experts
+        self.env = env
+        self.settings = settings
+        self.samples = 0
+        self.updates = 0
+        self.stats = EpisodeStats()
+        self.generator = torch.Generator().manual_seed(seed)
+        self.task_index = {e.task: i for i, e in enumerate(experts)}
+        self.opt = torch.optim.Adam(student.parameters(), lr=settings.lr)
+        self.obs = torch.as_tensor(env.observe())
+        cap, d = settings.buffer_size, env.obs_dim
+        self.buf_obs = torch.zeros((cap, d))
+        self.buf_mean = torch.zeros((cap, env.act_dim))
+        self.buf_std = torch.zeros((cap, env.act_dim))
+        self.buf_value = torch.zeros(cap)
+        self.buf_task = torch.zeros(cap, dtype=torch.long)
+        self.size = 0
+        self.pos = 0
+        self.task_loss = np.full(len(experts), np.nan)
+
+    # -- which env belongs to which expert
+    def env_expert(self) -> np.ndarray:
+        return np.array([self.task_index[t.name] for t in self.env.tasks])
+
+    def _reallocate(self) -> None:
+        s = self.settings
+        if s.weighting != "prioritised" or np.isnan(self.task_loss).all():
+            return
+        counts = allocation(self.task_loss, self.env.num_envs, s.min_share)
+        tasks = [e.task for e, c in zip(self.experts, counts) for _ in range(c)]
+        for i, t in enumerate(tasks):
+            if self.env.tasks[i].name != t:
+                self.env.set_task(i, t)
+
+    @torch.no_grad()
+    def _targets(self, obs: torch.Tensor, which: np.ndarray):
+        mean = torch.zeros((obs.shape[0], self.env.act_dim))
+        std = torch.zeros_like(mean)
+        value = torch.zeros(obs.shape[0])
+        for k, e in enumerate(self.experts):
+            rows = torch.as_tensor(np.flatnonzero(which == k))
+            if len(rows):
+                o = obs[rows]
+                mean[rows] = e.policy.mean(o)
+                std[rows] = e.policy.std()
+                value[rows] = e.policy.value(o)
+        return mean, std, value
+
+    def _add(self, obs, mean, std, value, task) -> None:
+        n, cap = obs.shape[0], self.settings.buffer_size
+        idx = (self.pos + torch.arange(n)) % cap
+        self.buf_obs[idx], self.buf_mean[idx], self.buf_std[idx] = obs, mean, std
+        self.buf_value[idx], self.buf_task[idx] = value, task
+        self.pos = int((self.pos + n) % cap)
+        self.size = min(self.size + n, cap)
+
+    def iterate(self) -> dict[str, float]:
+        s = self.settings
+        env, student = self.env, self.policy
+        t0 = time.perf_counter()
+        beta = beta_schedule(self.updates, s.anneal_updates)
+        which = self.env_expert()
+        which_t = torch.as_tensor(which)
+        obs = self.obs
+        expert_acted = 0.0
+        with torch.no_grad():
+            for _ in range(s.horizon):
+                e_mean, e_std, e_value = self._targets(obs, which)
+                use_expert = torch.rand(env.num_envs, generator=self.generator) < beta
+                s_mean = student.mean(obs)
+                mean = torch.where(use_expert[:, None], e_mean, s_mean)
+                std = torch.where(use_expert[:, None], e_std, student.std().expand_as(e_std))
+                noise = torch.randn(mean.shape, generator=self.generator)
+                a = mean + s.noise * beta * std * noise
+                self._add(obs, e_mean, e_std, e_value, which_t)
+                expert_acted += float(use_expert.float().mean())
+                r = env.step(student.to_env(a).numpy())
+                self.stats.add(r.episodes)
+                obs = torch.as_tensor(r.obs)
+        self.obs = obs
+        self.samples += s.horizon * env.num_envs
+        t_collect = time.perf_counter() - t0
+        with torch_threads(s.update_threads):
+            metrics = self._update()
+            student.update_norm(self.buf_obs[: self.size][-s.horizon * env.num_envs :])
+        self._reallocate()
+        dt = time.perf_counter() - t0
+        metrics.update(self.stats.drain())
+        metrics.update({
+            "charts/beta": beta,
+            "charts/expert_acted": expert_acted / s.horizon,
+            "charts/samples_per_s": s.horizon * env.num_envs / dt,
+            "charts/collect_fraction": t_collect / dt,
+            "charts/buffer_size": float(self.size),
+        })
+        for e, loss in zip(self.experts, self.task_loss):
+            metrics[f"losses/distill_{e.task}"] = float(loss)
+        return metrics
+
+    def _update(self) -> dict[str, float]:
+        s = self.settings
+        pol = self.policy
+        tot_a = tot_c = 0.0
+        per_task = np.zeros(len(self.experts))
+        per_count = np.zeros(len(self.experts))
+        for _ in range(s.updates_per_iter):
+            idx = torch.randint(0, self.size, (min(s.minibatch, self.size),),
+                                generator=self.generator)
+            o = self.buf_obs[idx]
+            mean = pol.mean(o)
+            loss_a = distill_loss(mean, self.buf_mean[idx], pol.std(), self.buf_std[idx], s.loss)
+            loss_c = ((pol.value(o) - self.buf_value[idx]) ** 2).mean()
+            loss = loss_a + s.critic_coef * loss_c
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(pol.parameters(), 1.0)
+            self.opt.step()
+            self.updates += 1
+            tot_a += loss_a.item()
+            tot_c += loss_c.item()
+            with torch.no_grad():
+                err = ((mean - self.buf_mean[idx]) ** 2).mean(-1)
+                task = self.buf_task[idx].numpy()
+                np.add.at(per_task, task, err.numpy())
+                np.add.at(per_count, task, 1)
+        seen = per_count > 0
+        fresh = np.where(seen, per_task / np.maximum(per_count, 1), np.nan)
+        self.task_loss = np.where(
+            np.isnan(self.task_loss), fresh,
+            np.where(seen, 0.7 * self.task_loss + 0.3 * fresh, self.task_loss),
+        )
+        n = s.updates_per_iter
+        return {"losses/distill": tot_a / n, "losses/critic": tot_c / n}
+
+    def state_dict(self) -> dict[str, Any]:
+        n = self.size
+        return {
+            "optimizer": self.opt.state_dict(), "samples": self.samples, "updates": self.updates,
+            "generator": self.generator.get_state(), "pos": self.pos, "size": n,
+            "buffer": {"obs": self.buf_obs[:n].clone(), "mean": self.buf_mean[:n].clone(),
+                       "std": self.buf_std[:n].clone(), "value": self.buf_value[:n].clone(),
+                       "task": self.buf_task[:n].clone()},
+            "task_loss": [float(x) for x in self.task_loss],
+        }
+
+    def load_state_dict(self, st: dict[str, Any]) -> None:
+        self.opt.load_state_dict(st["optimizer"])
+        self.samples, self.updates = int(st["samples"]), int(st["updates"])
+        self.generator.set_state(st["generator"])
+        n = int(st["size"])
+        self.pos, self.size = int(st["pos"]), n
+        b = st["buffer"]
+        self.buf_obs[:n], self.buf_mean[:n], self.buf_std[:n] = b["obs"], b["mean"], b["std"]
+        self.buf_value[:n], self.buf_task[:n] = b["value"], b["task"]
+        self.task_loss = np.array(st["task_loss"], dtype=float)

@@ -1,0 +1,89 @@
+"""Input injection keeps the function exactly, lets gradients reach the new branch, and
+records its lineage; bad requests are clear errors."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from plaid_cli.errors import ConfigError
+from plaid_cli.policy import artifact
+from plaid_cli.policy.inject import connecting_weights, inject
+from plaid_cli.policy.networks import ActorCritic, NetworkSpec
+from plaid_cli.sim import observations as obs_mod
+
+
+def trained_like_blind(seed=0):
+    torch.manual_seed(seed)
+    p = ActorCritic(NetworkSpec(hidden=(32, 16)))
+    with torch.no_grad():  # make it a non-trivial function with non-trivial statistics
+        for prm in p.parameters():
+            prm.add_(0.3 * torch.randn_like(prm))
+        p.norm.update(torch.randn(500, 51) * 2 + 1)
+    return p
+
+
+def obs_batch(n=64, seed=1):
+    g = torch.Generator().manual_seed(seed)
+    o = torch.randn(n, obs_mod.OBS_DIM, generator=g)
+    o[:, obs_mod.N_CHARACTER:] = 5 * torch.randn(n, obs_mod.N_TERRAIN, generator=g)
+    return o
+
+
+def test_injected_policy_computes_exactly_the_old_function():
+    old = trained_like_blind()
+    new = inject(old, ["terrain"])
+    assert new.spec.features == ("character", "terrain")
+    o = obs_batch()
+    assert torch.equal(old.mean(o), new.mean(o))
+    assert torch.equal(old.value(o), new.value(o))
+    assert torch.equal(old.std(), new.std())
+    # arbitrary terrain values change nothing either
+    o2 = o.clone()
+    o2[:, obs_mod.N_CHARACTER:] = -7.0
+    assert torch.equal(new.mean(o2), old.mean(o))
+    assert all((w == 0).all() for w in connecting_weights(new))
+
+
+def test_gradients_reach_the_new_branch_after_one_step():
+    new = inject(trained_like_blind(), ["terrain"])
+    opt = torch.optim.SGD(new.parameters(), lr=0.1)
+    o = obs_batch()
+    target = o[:, obs_mod.N_CHARACTER : obs_mod.N_CHARACTER + 11]  # depends on terrain
+    loss = ((new.mean(o) - target) ** 2).mean() + ((new.value(o) - o[:, -1]) ** 2).mean()
+    loss.backward()
+    opt.step()
+    assert all((w != 0).any() for w in connecting_weights(new))
+
+
+def test_small_init_option_is_close_but_not_exact():
+    old = trained_like_blind()
+    new = inject(old, ["terrain"], init="small")
+    o = obs_batch()
+    diff = (old.mean(o) - new.mean(o)).abs().max().item()
+    assert 0 < diff < 0.5
+    assert all(0 < w.abs().max() <= 0.05 for w in connecting_weights(new))
+
+
+def test_manifest_records_parent_and_injected_features(tmp_path):
+    old = trained_like_blind()
+    m_old = artifact.save_policy(tmp_path / "blind.pt", old, tasks=["flat"])
+    new = inject(old, ["terrain"])
+    m = artifact.save_policy(tmp_path / "sighted.pt", new, tasks=["flat"],
+                             lineage={"parents": [m_old["sha256"]], "injected": ["terrain"]})
+    loaded, m2 = artifact.load_policy(tmp_path / "sighted.pt")
+    assert m2["lineage"]["parents"] == [m_old["sha256"]]
+    assert m2["lineage"]["injected"] == ["terrain"] and m2["network"]["features"] == [
+        "character", "terrain"]
+    o = obs_batch()
+    assert torch.equal(loaded.mean(o), old.mean(o))
+
+
+def test_refusals():
+    old = trained_like_blind()
+    with pytest.raises(ConfigError, match="already reads"):
+        inject(inject(old, ["terrain"]), ["terrain"])
+    with pytest.raises(ConfigError, match="unknown feature"):
+        inject(old, ["lidar"])
+    with pytest.raises(ConfigError, match="zero"):
+        inject(old, ["terrain"], init="big")

@@ -35,95 +35,26 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import mujoco  # noqa: E402
 import torch  # noqa: E402
 
-from plaid_cli.evaluate import WalkCriterion, evaluate  # noqa: E402
-from plaid_cli.learn.base import make_settings  # noqa: E402
-from plaid_cli.learn.train import learners  # noqa: E402
+from common import train_until  # noqa: E402  (benchmarks/common.py)
+from plaid_cli.evaluate import WalkCriterion  # noqa: E402
 from plaid_cli.policy.networks import ActorCritic, NetworkSpec  # noqa: E402
-from plaid_cli.sim.vec import VecBiped  # noqa: E402
 
 TASK = "flat"
 FEATURES = ("character",)
 EVAL = {"episodes": 10, "seconds": 20.0}
-FIGURES = ("avg_reward", "speed", "falls", "joint_error", "time_survived", "distance")
-MAX_CURVE = 100
-
-
-def subsample(rows: list[dict], n: int = MAX_CURVE) -> list[dict]:
-    """At most n rows, evenly spaced, keeping the first and the last."""
-    if len(rows) <= n:
-        return rows
-    step = (len(rows) - 1) / (n - 1)
-    return [rows[round(i * step)] for i in range(n)]
-
-
-def figures(r: dict) -> dict:
-    return {k: (round(r[k], 4) if isinstance(r[k], float) else r[k]) for k in FIGURES}
 
 
 def time_to_walk(algo: str, seed: int, budget: float, eval_every: float) -> dict:
-    learner_cls, settings_cls = learners()[algo]
-    settings = make_settings(settings_cls, {}, algo)
-    criterion = WalkCriterion()
     torch.manual_seed(seed)
-    torch.set_num_threads(1)  # rollouts; the learner switches threads for its updates
-    env = VecBiped(settings.num_envs, TASK, seed=seed)
     policy = ActorCritic(NetworkSpec(features=FEATURES))
-    learner = learner_cls(policy, env, settings, seed=seed)
-
-    train_s = eval_s = 0.0
-    next_eval = eval_every
-    curve: list[dict] = []
-    evaluations: list[dict] = []
-    success = None
-    last = None
-
-    def check() -> bool:
-        nonlocal eval_s, last
-        t = time.perf_counter()
-        r = evaluate(policy, TASK, **EVAL)
-        eval_s += time.perf_counter() - t
-        ok = criterion.holds(r)
-        last = {"samples": learner.samples, "wall_s": round(train_s, 2), **figures(r),
-                "holds": ok}
-        evaluations.append(last)
-        return ok
-
-    try:
-        while train_s < budget:
-            t = time.perf_counter()
-            m = learner.iterate()
-            train_s += time.perf_counter() - t
-            if "charts/reward_per_step" in m:
-                curve.append({"samples": learner.samples, "wall_s": round(train_s, 2),
-                              "reward_per_step": round(m["charts/reward_per_step"], 4)})
-            if train_s >= next_eval:
-                next_eval = train_s + eval_every
-                if check():
-                    success = last
-                    break
-        if success is None and (last is None or last["samples"] != learner.samples):
-            check()  # the figures at the end of the budget
-            if last["holds"]:
-                success = last
-    finally:
-        env.close()
-
-    return {
-        "result": "walks" if success else "not reached",
-        "wall_s": success["wall_s"] if success else None,
-        "samples": success["samples"] if success else None,
-        "evaluation": {k: last[k] for k in FIGURES},
-        "training": {"wall_s": round(train_s, 2), "samples": learner.samples,
-                     "updates": learner.updates, "eval_wall_s": round(eval_s, 2)},
-        "settings": settings.model_dump(mode="json"),
-        "evaluations": evaluations,
-        "curve": subsample(curve),
-    }
+    r = train_until(policy, TASK, algo, seed, budget, eval_every, WalkCriterion().holds, EVAL)
+    r["result"] = "walks" if r["result"] == "reached" else r["result"]
+    return r
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--algos", nargs="+", choices=sorted(learners()), default=["ppo", "ptd"])
+    ap.add_argument("--algos", nargs="+", choices=["ppo", "ptd"], default=["ppo", "ptd"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budget", type=float, default=900.0,
                     help="training seconds per learner (evaluations excluded)")

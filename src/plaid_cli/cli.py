@@ -27,7 +27,8 @@ app.add_typer(env_app, name="env")
 models_app = typer.Typer(help="Inspect policy files.", no_args_is_help=True)
 app.add_typer(models_app, name="models")
 
-out = Console()
+# off a terminal (pipes, CI logs) rich assumes 80 columns, too narrow for the eval table
+out = Console() if Console().is_terminal else Console(width=140)
 err = Console(stderr=True)
 
 

@@ -241,6 +241,7 @@ def _write_atomic(path: Path, payload: dict) -> None:
             torch.save(payload, f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp_name, 0o644)  # temp files are private; an artifact is for sharing
         os.replace(tmp_name, path)
         tmp_name = None
     except OSError as e:

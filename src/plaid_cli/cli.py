@@ -92,6 +92,24 @@ def env_list(
     out.print(table)
 
 
+ResumeOpt = Annotated[bool, typer.Option(help="Continue an interrupted run from its checkpoint.")]
+ForceOpt = Annotated[bool, typer.Option(help="Discard an interrupted run's checkpoint.")]
+
+
+def _run_training(cfg, resume: bool, force: bool, title: str) -> None:
+    """Train with a progress display, then print what was written and its evaluation."""
+    from .learn.train import train as run_train
+    from .ui import TrainProgress
+
+    with TrainProgress(err, cfg.samples, title=title) as progress:
+        manifest = run_train(cfg, resume=resume, force=force, on_update=progress.update)
+    out.print(f"wrote {cfg.out}  (sha256 {manifest['sha256'][:12]}, {manifest['samples']:,} "
+              f"samples, {manifest['wall_time_s']:.0f} s)")
+    for t, r in manifest.get("evaluation", {}).items():
+        out.print(f"  {t}: avg reward {r['avg_reward']:.3f}, speed {r['speed']:.2f} m/s, "
+                  f"falls {r['falls']}/{r['episodes']}")
+
+
 def _csv(value: str) -> list[str]:
     return [v.strip() for v in value.split(",") if v.strip()]
 
@@ -117,15 +135,14 @@ def train(
         Optional[list[str]],
         typer.Option("--set", help="Learner setting key=value (repeatable), e.g. --set lr=1e-4."),
     ] = None,
-    resume: Annotated[bool, typer.Option(help="Continue an interrupted run from its checkpoint.")] = False,
-    force: Annotated[bool, typer.Option(help="Discard an interrupted run's checkpoint.")] = False,
+    resume: ResumeOpt = False,
+    force: ForceOpt = False,
     checkpoint_every: Annotated[float, typer.Option(help="Seconds between checkpoints.", min=1)] = 60.0,
     eval_episodes: Annotated[int, typer.Option(help="Evaluation episodes at the end (0: none).", min=0)] = 5,
 ) -> None:
     """Train a policy by RL (PPO or PTD) on one or more tasks."""
-    from .learn.train import TrainConfig, command_line, parse_set, train as run_train
+    from .learn.train import TrainConfig, command_line, parse_set
     from .sim.rewards import make_reward_config
-    from .ui import TrainProgress
 
     task_list = _csv(tasks) if tasks else [task or "flat"]
     if task and tasks:
@@ -136,13 +153,7 @@ def train(
         reward=make_reward_config(reward), checkpoint_every_s=checkpoint_every,
         eval_episodes=eval_episodes, command=command_line(),
     )
-    with TrainProgress(err, samples, title=f"{algo} on {','.join(task_list)}") as progress:
-        manifest = run_train(cfg, resume=resume, force=force, on_update=progress.update)
-    out.print(f"wrote {output}  (sha256 {manifest['sha256'][:12]}, {manifest['samples']:,} samples, "
-              f"{manifest['wall_time_s']:.0f} s)")
-    for t, r in manifest.get("evaluation", {}).items():
-        out.print(f"  {t}: avg reward {r['avg_reward']:.3f}, speed {r['speed']:.2f} m/s, "
-                  f"falls {r['falls']}/{r['episodes']}")
+    _run_training(cfg, resume, force, f"{algo} on {','.join(task_list)}")
 
 
 @app.command("eval")
@@ -274,13 +285,12 @@ def distill(
         Optional[list[str]],
         typer.Option("--set", help="Distillation setting key=value, e.g. --set loss=kl."),
     ] = None,
-    resume: Annotated[bool, typer.Option(help="Continue an interrupted run.")] = False,
-    force: Annotated[bool, typer.Option(help="Discard an interrupted run's checkpoint.")] = False,
+    resume: ResumeOpt = False,
+    force: ForceOpt = False,
     eval_episodes: Annotated[int, typer.Option(help="Evaluation episodes per task (0: none).", min=0)] = 5,
 ) -> None:
     """Multi-task DAgger distillation of task experts into one student policy."""
-    from .learn.train import TrainConfig, command_line, parse_set, train as run_train
-    from .ui import TrainProgress
+    from .learn.train import TrainConfig, command_line, parse_set
 
     exp = _parse_experts(experts)
     cfg = TrainConfig(
@@ -288,13 +298,7 @@ def distill(
         init=init, settings=parse_set(set_), experts=exp, eval_episodes=eval_episodes,
         command=command_line(),
     )
-    with TrainProgress(err, samples, title=f"distill {','.join(t for t, _ in exp)}") as progress:
-        manifest = run_train(cfg, resume=resume, force=force, on_update=progress.update)
-    out.print(f"wrote {output}  (sha256 {manifest['sha256'][:12]}, {manifest['samples']:,} samples, "
-              f"{manifest['wall_time_s']:.0f} s)")
-    for t, r in manifest.get("evaluation", {}).items():
-        out.print(f"  {t}: avg reward {r['avg_reward']:.3f}, speed {r['speed']:.2f} m/s, "
-                  f"falls {r['falls']}/{r['episodes']}")
+    _run_training(cfg, resume, force, f"distill {','.join(t for t, _ in exp)}")
 
 
 @models_app.command("show")

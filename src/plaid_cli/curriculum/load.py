@@ -285,6 +285,9 @@ def loads(text: str, name: str = "<curriculum>", file: str | None = None):
         raise explain_validation(err, Curriculum, data, src) from None
     cur._source = src
     cur._raw = data
+    from .compile import check_form
+
+    check_form(cur)  # steps-or-strategy, budget presets: checks across keys
     return cur
 
 

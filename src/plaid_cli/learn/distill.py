@@ -29,7 +29,7 @@ from pydantic import Field
 from ..errors import ConfigError
 from ..policy.networks import ActorCritic
 from ..sim.vec import VecBiped
-from .base import EpisodeStats, LearnerSettings, torch_threads
+from .base import Learner, LearnerSettings, torch_threads
 
 
 class DistillSettings(LearnerSettings):
@@ -113,8 +113,8 @@ def allocation(losses: np.ndarray, n_envs: int, min_share: float) -> np.ndarray:
     return counts
 
 
-class Distiller:
-    """DAgger distillation; the same ``iterate``/``state_dict`` interface as the learners."""
+class Distiller(Learner):
+    """DAgger distillation; the learners' ``iterate``/``state_dict`` interface."""
 
     name = "distill"
 
@@ -122,14 +122,8 @@ class Distiller:
         self, student: ActorCritic, experts: list[Expert], env: VecBiped,
         settings: DistillSettings, seed: int = 0,
     ):
-        self.policy = student
+        super().__init__(student, env, settings, seed)
         self.experts = experts
-        self.env = env
-        self.settings = settings
-        self.samples = 0
-        self.updates = 0
-        self.stats = EpisodeStats()
-        self.generator = torch.Generator().manual_seed(seed)
         self.task_index = {e.task: i for i, e in enumerate(experts)}
         self.opt = torch.optim.Adam(student.parameters(), lr=settings.lr)
         self.obs = torch.as_tensor(env.observe())

@@ -58,17 +58,6 @@ class SourceMap:
         return f"{self.file}:{line}:{col}"
 
 
-class LocatedError(Exception):
-    """A problem found after parsing, at a path of the document (turned into ConfigError
-    by :func:`raise_located` once the source map is at hand)."""
-
-    def __init__(self, loc: Loc, message: str, key: bool = False):
-        super().__init__(message)
-        self.loc = tuple(loc)
-        self.message = message
-        self.key = key
-
-
 def describe_loc(loc: Loc, data: Any) -> str:
     """``step 'incline' field 'learn.from'`` for a path into ``steps``, else ``field 'a.b'``.
 
@@ -119,7 +108,7 @@ def _mark(m: Any) -> tuple[int, int]:
     return (m.line + 1, m.column + 1)
 
 
-def _walk(node: yaml.Node, loc: Loc, src: SourceMap, seen: set[int]) -> None:
+def _walk(node: yaml.Node, loc: Loc, src: SourceMap, seen: set[int], dups: list) -> None:
     # Aliases share node objects; walking one twice is harmless but a self-referencing
     # alias would recurse forever, hence `seen` on the current path.
     if id(node) in seen:
@@ -132,20 +121,17 @@ def _walk(node: yaml.Node, loc: Loc, src: SourceMap, seen: set[int]) -> None:
                 continue  # `<<: *anchor` merges; its keys keep their anchor's positions
             name = _scalar_key(knode)
             if name in names:
-                line, col = _mark(knode.start_mark)
-                raise ConfigError(
-                    f"{src.file}:{line}:{col}: {describe_loc(loc + (name,), None)}: "
-                    f"duplicate key {name!r} (first given at line {names[name][0]}); "
-                    "give each key once"
-                )
+                # YAML keeps the last silently; a repeated key is almost always a mistake
+                dups.append((loc + (name,), _mark(knode.start_mark), names[name][0]))
+                continue
             names[name] = _mark(knode.start_mark)
             src.keys[loc + (name,)] = _mark(knode.start_mark)
             src.values[loc + (name,)] = _mark(vnode.start_mark)
-            _walk(vnode, loc + (name,), src, seen)
+            _walk(vnode, loc + (name,), src, seen, dups)
     elif isinstance(node, yaml.SequenceNode):
         for i, item in enumerate(node.value):
             src.values[loc + (i,)] = _mark(item.start_mark)
-            _walk(item, loc + (i,), src, seen)
+            _walk(item, loc + (i,), src, seen, dups)
 
 
 def _scalar_key(knode: yaml.Node) -> Any:
@@ -168,19 +154,26 @@ def parse_yaml(text: str, file: str) -> tuple[Any, SourceMap]:
             node = loader.get_single_node()
             if node is None:
                 return None, src
-            _walk(node, (), src, set())
+            dups: list = []
+            _walk(node, (), src, set(), dups)
             data = loader.construct_document(node)
         finally:
             loader.dispose()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f"{file}:{mark.line + 1}:{mark.column + 1}" if mark else file
-        what = " ".join(p for p in (exc.context, exc.problem) if p)
+        what = "; ".join(p for p in (exc.context, exc.problem) if p)
         raise ConfigError(f"{where}: invalid YAML: {what}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{file}: invalid YAML: {exc}") from None
     except RecursionError:
         raise ConfigError(f"{file}: invalid YAML: the document is nested too deeply") from None
+    if dups:
+        loc, (line, col), first = dups[0]
+        raise ConfigError(
+            f"{file}:{line}:{col}: {describe_loc(loc, data)}: duplicate key {loc[-1]!r} "
+            f"(first given at line {first}); give each key once"
+        )
     return data, src
 
 
@@ -235,7 +228,9 @@ def explain_validation(
     """One ConfigError naming, for each problem, file:line:col, the step and the field."""
     parts = []
     for e in err.errors(include_url=False):
-        loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        # pydantic adds "[key]" for a bad dict key and validator names for wrapped types
+        loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and (
+            p.startswith("function-") or p == "[key]")))
         kind = e["type"]
         if kind == "extra_forbidden":
             allowed = _model_keys(model, loc[:-1]) or []
@@ -247,14 +242,33 @@ def explain_validation(
             msg = f"missing required key {loc[-1]!r}"
             parts.append(format_error(src, data, loc[:-1], msg, key=False))
         else:
-            msg = e["msg"]
-            if msg.startswith("Value error, "):
-                msg = msg[len("Value error, "):]
+            msg = _plain(kind, e["msg"])
             if "input" in e and kind not in ("value_error",) and not kind.startswith("plaid_"):
                 msg += f"; got {type(e['input']).__name__} {_short(e['input'])}"
             parts.append(format_error(src, data, loc, msg))
-    # One paragraph: every problem, in file order.
-    return ConfigError("; ".join(dict.fromkeys(parts)))
+    # One paragraph: the first few problems, in pydantic's (document) order.
+    parts = list(dict.fromkeys(parts))
+    more = f"; and {len(parts) - MAX_PROBLEMS} more" if len(parts) > MAX_PROBLEMS else ""
+    return ConfigError("; ".join(parts[:MAX_PROBLEMS]) + more)
+
+
+MAX_PROBLEMS = 5
+
+_EXPECTED = {
+    "dict_type": "expected a mapping", "model_type": "expected a mapping",
+    "model_attributes_type": "expected a mapping", "list_type": "expected a list",
+    "string_type": "expected a string", "int_type": "expected an integer",
+    "float_type": "expected a number", "bool_type": "expected true or false",
+}
+
+
+def _plain(kind: str, msg: str) -> str:
+    """pydantic's message in the curriculum's words (no Python class names)."""
+    if kind in _EXPECTED:
+        return _EXPECTED[kind]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    return msg.replace("Input should be", "expected")
 
 
 # ----------------------------------------------------------------------------------------
@@ -304,9 +318,3 @@ def load_curriculum(path: str | Path):
         raise ConfigError(f"{path}: cannot read the curriculum ({exc.strerror})") from None
     return loads(text, name=path.stem, file=str(path))
 
-
-def raise_located(cur: Any, exc: LocatedError) -> ConfigError:
-    """The ConfigError for a LocatedError raised while compiling ``cur``."""
-    src: SourceMap = getattr(cur, "_source", None) or SourceMap("<curriculum>")
-    raw = getattr(cur, "_raw", None)
-    return ConfigError(format_error(src, raw, exc.loc, exc.message, key=exc.key))

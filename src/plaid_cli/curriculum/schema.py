@@ -34,8 +34,8 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-FORMAT_VERSION = 1
-"""Version of the curriculum language (``version:``) and of step fingerprints."""
+LANGUAGE_VERSION = 1
+"""Version of the curriculum language (``version: 1``)."""
 
 TERRAIN_KINDS = ("flat", "incline", "steps", "slopes", "gaps", "mixed")
 """The terrain kinds of ``plaid_cli.sim.terrain`` (listed here to avoid importing mujoco)."""
@@ -64,12 +64,12 @@ _TASK_RE = re.compile(r"^[A-Za-z0-9_.-]+$")  # no '+': it joins task names in st
 def _step_id(value: str) -> str:
     if not _ID_RE.match(value):
         raise PydanticCustomError(
-            "plaid_id", "a step id uses letters, digits and _ . + - only; got {v!r}", {"v": value}
+            "plaid_id", "a step id uses letters, digits and _ . + - only; got {v}", {"v": repr(value)}
         )
     if value.endswith(".pt"):
         raise PydanticCustomError(
-            "plaid_id", "a step id must not end in '.pt' (that reads as a policy file): {v!r}",
-            {"v": value},
+            "plaid_id", "a step id must not end in '.pt' (that reads as a policy file): {v}",
+            {"v": repr(value)},
         )
     return value
 
@@ -79,8 +79,8 @@ def _task_name(value: str) -> str:
         raise PydanticCustomError(
             "plaid_task",
             "a task name uses letters, digits and _ . - only (and does not end in .pt); "
-            "got {v!r}",
-            {"v": value},
+            "got {v}",
+            {"v": repr(value)},
         )
     return value
 
@@ -92,8 +92,8 @@ def _budget(value: Any) -> Any:
         raise PydanticCustomError(
             "plaid_budget",
             "expected a sample count (a positive integer) or a budget name (a preset such "
-            "as smoke, quick, paper, or a kind: learn, transfer, distill); got {t} {v!r}",
-            {"t": type(value).__name__, "v": value},
+            "as smoke, quick, paper, or a kind: learn, transfer, distill); got {t} {v}",
+            {"t": type(value).__name__, "v": repr(value)[:40]},
         )
     return value
 

@@ -1,0 +1,14 @@
+# MultiTasker baseline (Figure 2a): add one task at a time and train on all tasks so far together.
+# Expanded into explicit steps by the compiler: `plaid plan curricula/multitasker.yaml` shows them.
+version: 1
+name: multitasker
+description: >-
+  Learn flat blind, inject terrain features, then learn flat..t_i jointly for each new task, each from the previous multi-task policy (section 6).
+defaults:
+  learner: ppo
+  reward: paper
+  budget: paper        # 20M samples from scratch, 5M per transfer, 2M per distillation
+  seeds: [0, 1, 2, 3, 4]   # the paper reports 5 seeds, mean +- std
+  eval: {episodes: 10, seconds: 20}
+strategy: multitasker
+order: [flat, incline, steps, slopes, gaps]   # the paper's task order (section 6)

@@ -1,0 +1,613 @@
+"""The curriculum DSL: loading with positions, strategy expansion, compile errors,
+fingerprints and plans (issue 5). Pure Python: no torch, no simulator."""
+
+from __future__ import annotations
+
+import copy
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from plaid_cli.curriculum import (
+    DAG,
+    CycleError,
+    MemoryStore,
+    compile_curriculum,
+    dot,
+    fingerprint,
+    load_curriculum,
+    loads,
+    mermaid,
+    plan,
+)
+from plaid_cli.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ["plaid", "multitasker", "parallel", "tl_only", "quickstart"]
+
+BASE = """\
+version: 1
+description: a small explicit curriculum
+defaults:
+  budget: smoke
+tasks:
+  steep: {terrain: incline, params: {angle_min_deg: 25, angle_max_deg: 30}}
+steps:
+  - id: flat
+    learn: {task: flat}
+  - id: flat-sighted
+    inject: {from: flat, features: [terrain]}
+  - id: incline
+    learn: {task: steep, from: flat-sighted, budget: transfer}
+  - id: flat+incline
+    distill: {experts: {flat: flat-sighted, steep: incline}, init: incline}
+  - id: eval
+    evaluate: {policies: [flat+incline, flat], tasks: [flat, steep]}
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "c.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def compile_text(tmp_path: Path, text: str, **kw):
+    return compile_curriculum(load_curriculum(write(tmp_path, text)), **kw)
+
+
+def error_of(tmp_path: Path, text: str, **kw) -> str:
+    with pytest.raises(ConfigError) as info:
+        compile_text(tmp_path, text, **kw)
+    msg = str(info.value)
+    assert "\n" not in msg and "Traceback" not in msg, msg  # one paragraph
+    return msg
+
+
+def line_of(text: str, needle: str) -> int:
+    """1-based line of the first line containing needle."""
+    return next(i for i, ln in enumerate(text.splitlines(), 1) if needle in ln)
+
+
+def by_id(steps):
+    return {s.id: s for s in steps}
+
+
+# ----------------------------------------------------------------------------------------
+# shipped curricula
+# ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_curricula_load_compile_and_plan(name):
+    cur = load_curriculum(ROOT / "curricula" / f"{name}.yaml")
+    assert cur.name == name
+    steps = compile_curriculum(cur)
+    planned = plan(steps, MemoryStore(), root=ROOT)
+    assert [p.step.id for p in planned] == [s.id for s in steps]
+    # an empty store: everything runs (quickstart's input file may not be trained yet)
+    assert all(p.reason in ("missing", "blocked") for p in planned)
+    assert all(len(p.fingerprint) == 64 for p in planned)
+    assert steps[-1].kind == "evaluate"
+    seen = set()
+    for s in steps:  # topological: parents come first
+        assert set(s.parents) <= seen
+        seen.add(s.id)
+
+
+@pytest.mark.parametrize("name", ["plaid", "multitasker", "parallel", "tl_only"])
+def test_paper_curricula_use_paper_order_and_budget(name):
+    cur = load_curriculum(ROOT / "curricula" / f"{name}.yaml")
+    assert cur.strategy == name
+    assert cur.order == ["flat", "incline", "steps", "slopes", "gaps"]
+    steps = compile_curriculum(cur)
+    learns = [s for s in steps if s.kind == "learn"]
+    assert learns[0].params["samples"] == 20_000_000
+    assert by_id(steps)["eval"].tasks == tuple(cur.order)
+
+
+def test_quickstart_is_small_and_starts_from_shipped_walker():
+    steps = compile_curriculum(load_curriculum(ROOT / "curricula" / "quickstart.yaml"))
+    s = by_id(steps)
+    assert s["flat-sighted"].inputs == ("models/flat.pt",)
+    assert s["flat-sighted"].features == ("character", "terrain")
+    total = sum(x.params.get("samples", 0) for x in steps)
+    assert total <= 300_000
+    assert s["flat+incline"].params["experts"]["flat"]["policy"] == {"path": "models/flat.pt"}
+    assert s["eval"].params["episodes"] == 5 and s["eval"].params["seconds"] == 10.0
+
+
+# ----------------------------------------------------------------------------------------
+# strategies
+# ----------------------------------------------------------------------------------------
+def strategy(tmp_path, name, order="[flat, incline, steps]", extra=""):
+    text = f"version: 1\nstrategy: {name}\norder: {order}\ndefaults: {{budget: quick}}\n{extra}"
+    return compile_text(tmp_path, text)
+
+
+def kinds_ids(steps):
+    return [(s.kind, s.id) for s in steps]
+
+
+def experts(step):
+    return {t: e["policy"]["step"] for t, e in step.params["experts"].items()}
+
+
+def test_plaid_expansion(tmp_path):
+    steps = strategy(tmp_path, "plaid")
+    assert kinds_ids(steps) == [
+        ("learn", "learn-flat"), ("inject", "inject-terrain"), ("learn", "learn-incline"),
+        ("distill", "distill-flat+incline"), ("learn", "learn-steps"),
+        ("distill", "distill-flat+incline+steps"), ("evaluate", "eval"),
+    ]
+    s = by_id(steps)
+    assert s["learn-flat"].parents == () and s["learn-flat"].features == ("character",)
+    assert s["learn-flat"].params["samples"] == 1_000_000  # a scratch learn
+    assert s["inject-terrain"].parents == ("learn-flat",)
+    assert s["learn-incline"].params["from"] == {"step": "inject-terrain"}
+    assert s["learn-incline"].params["samples"] == 400_000  # a transfer
+    # FACTS.md: old tasks' expert = the previous integrated policy, new task's = the new one
+    assert experts(s["distill-flat+incline"]) == {"flat": "inject-terrain",
+                                                  "incline": "learn-incline"}
+    assert s["distill-flat+incline"].params["init"] == {"step": "learn-incline"}
+    assert s["distill-flat+incline"].params["samples"] == 300_000
+    assert s["learn-steps"].params["from"] == {"step": "distill-flat+incline"}
+    assert experts(s["distill-flat+incline+steps"]) == {
+        "flat": "distill-flat+incline", "incline": "distill-flat+incline", "steps": "learn-steps"}
+    assert s["eval"].params["policies"] == [{"step": "distill-flat+incline+steps"}]
+    assert s["eval"].tasks == ("flat", "incline", "steps")
+
+
+def test_plaid_with_start_file_skips_the_first_learn(tmp_path):
+    steps = strategy(tmp_path, "plaid", extra="start: models/flat.pt\n")
+    s = by_id(steps)
+    assert "learn-flat" not in s
+    assert s["inject-terrain"].inputs == ("models/flat.pt",)
+    assert s["inject-terrain"].features == ("character", "terrain")
+
+
+def test_multitasker_expansion(tmp_path):
+    steps = strategy(tmp_path, "multitasker")
+    assert kinds_ids(steps) == [
+        ("learn", "learn-flat"), ("inject", "inject-terrain"),
+        ("learn", "learn-flat+incline"), ("learn", "learn-flat+incline+steps"),
+        ("evaluate", "eval"),
+    ]
+    s = by_id(steps)
+    assert s["learn-flat+incline"].tasks == ("flat", "incline")
+    assert s["learn-flat+incline"].parents == ("inject-terrain",)
+    assert s["learn-flat+incline+steps"].tasks == ("flat", "incline", "steps")
+    assert s["learn-flat+incline+steps"].parents == ("learn-flat+incline",)
+    assert s["eval"].parents == ("learn-flat+incline+steps",)
+
+
+def test_parallel_expansion(tmp_path):
+    steps = strategy(tmp_path, "parallel")
+    assert kinds_ids(steps) == [
+        ("learn", "learn-flat"), ("learn", "learn-incline"), ("learn", "learn-steps"),
+        ("distill", "distill-flat+incline+steps"), ("evaluate", "eval"),
+    ]
+    s = by_id(steps)
+    for t in ("flat", "incline", "steps"):
+        assert s[f"learn-{t}"].parents == ()  # from scratch
+        assert s[f"learn-{t}"].features == ("character", "terrain")  # sighted
+    assert experts(s["distill-flat+incline+steps"]) == {
+        "flat": "learn-flat", "incline": "learn-incline", "steps": "learn-steps"}
+
+
+def test_tl_only_expansions(tmp_path):
+    steps = strategy(tmp_path, "tl_only")
+    assert kinds_ids(steps) == [
+        ("learn", "learn-flat"), ("inject", "inject-terrain"), ("learn", "learn-incline"),
+        ("learn", "learn-steps"), ("evaluate", "eval"),
+    ]
+    s = by_id(steps)
+    assert s["learn-steps"].parents == ("learn-incline",)
+    assert s["eval"].parents == ("learn-steps",)
+    steps = strategy(tmp_path, "tl_only_distill")
+    s = by_id(steps)
+    assert [x.kind for x in steps][-2:] == ["distill", "evaluate"]
+    assert experts(s["distill-flat+incline+steps"]) == {
+        "flat": "inject-terrain", "incline": "learn-incline", "steps": "learn-steps"}
+    assert s["eval"].parents == ("distill-flat+incline+steps",)
+
+
+def test_strategy_unknown_task_in_order(tmp_path):
+    text = "version: 1\nstrategy: plaid\norder: [flat, inclne]\n"
+    msg = error_of(tmp_path, text)
+    assert msg.startswith(f"{tmp_path / 'c.yaml'}:3:15: field 'order[1]'")
+    assert "unknown task 'inclne'" in msg and "did you mean 'incline'" in msg
+
+
+# ----------------------------------------------------------------------------------------
+# compile details
+# ----------------------------------------------------------------------------------------
+def test_explicit_compile_resolves_defaults(tmp_path):
+    steps = compile_text(tmp_path, BASE)
+    s = by_id(steps)
+    assert [x.id for x in steps] == ["flat", "flat-sighted", "incline", "flat+incline", "eval"]
+    assert s["flat"].params["samples"] == 2048 and s["flat"].params["learner"] == "ppo"
+    assert s["incline"].params["tasks"] == [
+        {"name": "steep", "terrain": "incline",
+         "params": {"angle_min_deg": 25, "angle_max_deg": 30}}]
+    assert s["eval"].params["episodes"] == 10
+    assert s["flat+incline"].parents == ("flat-sighted", "incline")
+
+
+def test_steps_may_be_listed_out_of_order(tmp_path):
+    text = BASE.replace("""  - id: flat
+    learn: {task: flat}
+""", "") + "  - id: flat\n    learn: {task: flat}\n"
+    assert [s.id for s in compile_text(tmp_path, text)][0] == "flat"
+
+
+def test_budget_presets_and_ints(tmp_path):
+    text = BASE.replace("budget: smoke", "budget: mine") + (
+        "budgets:\n  mine: {learn: 7, transfer: 5, distill: 3}\n  smoke: {learn: 11}\n")
+    s = by_id(compile_text(tmp_path, text))
+    assert (s["flat"].params["samples"], s["incline"].params["samples"],
+            s["flat+incline"].params["samples"]) == (7, 5, 3)
+    s = by_id(compile_text(tmp_path, text.replace("budget: mine", "budget: smoke")))
+    assert s["flat"].params["samples"] == 11 and s["incline"].params["samples"] == 2048
+    s = by_id(compile_text(tmp_path, BASE.replace("budget: transfer", "budget: 12345")))
+    assert s["incline"].params["samples"] == 12345
+
+
+def test_validate_params_hook_locates_the_task(tmp_path):
+    def hook(kind, params):
+        if params.get("angle_min_deg", 0) > 24:
+            raise ConfigError("angle_min_deg: too steep")
+
+    msg = error_of(tmp_path, BASE, validate_params=hook)
+    assert msg.startswith(f"{tmp_path / 'c.yaml'}:{line_of(BASE, 'steep:')}:")
+    assert "task 'steep' field 'params'" in msg and "too steep" in msg
+
+
+def test_validate_settings_hook(tmp_path):
+    seen = []
+
+    def hook(which, values):
+        seen.append(which)
+        if "bogus" in values:
+            raise ConfigError("unknown setting 'bogus'")
+
+    compile_text(tmp_path, BASE, validate_settings=hook)
+    assert seen == ["ppo", "ppo", "distill"]
+    text = BASE.replace("learn: {task: flat}", "learn: {task: flat, settings: {bogus: 1}}")
+    msg = error_of(tmp_path, text, validate_settings=hook)
+    assert "step 'flat' field 'learn.settings'" in msg and "bogus" in msg
+
+
+def test_compiler_imports_no_torch_or_mujoco():
+    code = ("import sys, plaid_cli.curriculum as c; "
+            "c.compile_curriculum(c.load_curriculum('curricula/plaid.yaml')); "
+            "print(sorted(m for m in ('torch', 'mujoco') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+# ----------------------------------------------------------------------------------------
+# errors: file:line:col, step and field, what was expected
+# ----------------------------------------------------------------------------------------
+def test_yaml_syntax_error(tmp_path):
+    text = BASE.replace("learn: {task: flat}", "learn: {task: flat")
+    msg = error_of(tmp_path, text)
+    assert re.match(rf"{re.escape(str(tmp_path / 'c.yaml'))}:\d+:\d+: invalid YAML", msg)
+
+
+def test_unknown_key(tmp_path):
+    text = BASE.replace("learn: {task: flat}", "learn: {task: flat, lr: 3}")
+    msg = error_of(tmp_path, text)
+    line = line_of(text, "lr: 3")
+    col = text.splitlines()[line - 1].index("lr") + 1
+    assert msg.startswith(f"{tmp_path / 'c.yaml'}:{line}:{col}: step 'flat' field 'learn.lr'")
+    assert "unknown key 'lr'" in msg and "task, tasks, from" in msg
+
+
+def test_unknown_top_level_key_suggests(tmp_path):
+    msg = error_of(tmp_path, BASE.replace("defaults:", "defualts:"))
+    assert ":3:1: field 'defualts': unknown key" in msg and "did you mean 'defaults'" in msg
+
+
+def test_type_error(tmp_path):
+    text = BASE.replace("budget: smoke", "budget: [1]")
+    msg = error_of(tmp_path, text)
+    assert msg.startswith(f"{tmp_path / 'c.yaml'}:4:11: field 'defaults.budget'")
+    assert "sample count" in msg
+    text = BASE.replace("features: [terrain]", "features: terrain")
+    msg = error_of(tmp_path, text)
+    assert f":{line_of(text, 'features: terrain')}:" in msg
+    assert "step 'flat-sighted' field 'inject.features'" in msg and "list" in msg
+
+
+def test_missing_required_key(tmp_path):
+    text = BASE.replace("inject: {from: flat, features: [terrain]}", "inject: {from: flat}")
+    msg = error_of(tmp_path, text)
+    assert f":{line_of(text, 'inject: {from: flat}')}:" in msg
+    assert "step 'flat-sighted' field 'inject'" in msg and "missing required key 'features'" in msg
+
+
+def test_unknown_step_reference(tmp_path):
+    text = BASE.replace("from: flat-sighted", "from: flat-sightd")
+    msg = error_of(tmp_path, text)
+    line = line_of(text, "flat-sightd")
+    col = text.splitlines()[line - 1].index("flat-sightd") + 1
+    assert msg.startswith(f"{tmp_path / 'c.yaml'}:{line}:{col}: step 'incline' field 'learn.from'")
+    assert "unknown step 'flat-sightd' (did you mean 'flat-sighted'?)" in msg
+
+
+def test_unknown_task(tmp_path):
+    text = BASE.replace("task: steep,", "task: stee,")
+    msg = error_of(tmp_path, text)
+    assert f":{line_of(text, 'task: stee,')}:" in msg
+    assert "step 'incline' field 'learn.task'" in msg and "did you mean 'steep'" in msg
+
+
+@pytest.mark.parametrize("extra,found", [("    learn: {task: flat}\n", "found learn and inject"),
+                                         (None, "found none")])
+def test_step_needs_exactly_one_kind(tmp_path, extra, found):
+    inj = "    inject: {from: flat, features: [terrain]}\n"
+    text = BASE.replace(inj, inj + extra if extra else "")
+    msg = error_of(tmp_path, text)
+    assert msg.startswith(f"{tmp_path / 'c.yaml'}:{line_of(text, 'id: flat-sighted')}:5: "
+                          "step 'flat-sighted'")
+    assert "exactly one kind" in msg and found in msg
+
+
+def test_duplicate_ids(tmp_path):
+    text = BASE.replace("id: flat+incline", "id: incline")
+    msg = error_of(tmp_path, text)
+    first = line_of(text, "id: incline")
+    assert f"step 'incline' field 'id': duplicate step id 'incline' (first used at line {first})" in msg
+    assert msg.startswith(f"{tmp_path / 'c.yaml'}:{first + 2}:")
+
+
+def test_cycle_prints_path(tmp_path):
+    text = BASE.replace("learn: {task: flat}", "learn: {task: flat, from: incline}")
+    msg = error_of(tmp_path, text)
+    assert f":{line_of(text, 'from: incline')}:" in msg
+    assert "step 'flat' field 'learn.from'" in msg
+    assert "flat -> incline -> flat-sighted -> flat" in msg
+
+
+def test_self_reference_is_a_cycle(tmp_path):
+    msg = error_of(tmp_path, BASE.replace("learn: {task: flat}", "learn: {task: flat, from: flat}"))
+    assert "cycle: flat -> flat" in msg
+
+
+def test_feature_mismatch_in_distill(tmp_path):
+    text = BASE.replace("init: incline}", "init: flat}")
+    msg = error_of(tmp_path, text)
+    assert f":{line_of(text, 'init: flat}')}:" in msg
+    assert "step 'flat+incline' field 'distill.init'" in msg
+    assert "cannot see ['terrain']" in msg
+
+
+def test_inject_of_present_features(tmp_path):
+    text = BASE.replace("""  - id: incline
+    learn: {task: steep, from: flat-sighted""", """  - id: again
+    inject: {from: flat-sighted, features: [terrain]}
+  - id: incline
+    learn: {task: steep, from: flat-sighted""")
+    msg = error_of(tmp_path, text)
+    assert "step 'again' field 'inject.features'" in msg and "already reads ['terrain']" in msg
+    assert f":{line_of(text, 'from: flat-sighted, features')}:" in msg
+
+
+def test_learn_from_cannot_change_features(tmp_path):
+    text = BASE.replace("from: flat-sighted, budget", "from: flat, features: [character, terrain], budget")
+    msg = error_of(tmp_path, text)
+    assert "step 'incline' field 'learn.features'" in msg and "inject step" in msg
+
+
+def test_evaluate_of_missing_or_non_policy_step(tmp_path):
+    msg = error_of(tmp_path, BASE.replace("policies: [flat+incline, flat]", "policies: [flat+incline, flt]"))
+    assert "step 'eval' field 'evaluate.policies[1]': unknown step 'flt'" in msg
+    text = BASE + "  - id: eval2\n    evaluate: {policies: [eval]}\n"
+    msg = error_of(tmp_path, text)
+    assert "step 'eval2' field 'evaluate.policies[0]'" in msg and "makes no policy" in msg
+
+
+def test_steps_and_strategy_are_exclusive(tmp_path):
+    msg = error_of(tmp_path, BASE + "strategy: plaid\norder: [flat]\n")
+    assert f":{line_of(BASE + 'strategy: plaid', 'strategy: plaid')}:1: field 'strategy'" in msg
+    msg = error_of(tmp_path, "version: 1\n")
+    assert "give either `steps:`" in msg
+
+
+def test_duplicate_yaml_key(tmp_path):
+    text = BASE.replace("learn: {task: flat}", "learn: {task: flat, task: incline}")
+    msg = error_of(tmp_path, text)
+    assert "step 'flat' field 'learn.task': duplicate key 'task'" in msg
+
+
+def test_empty_and_non_mapping_files(tmp_path):
+    assert "empty" in error_of(tmp_path, "")
+    assert "mapping" in error_of(tmp_path, "- 1\n- 2\n")
+
+
+def test_loads_names_the_source():
+    with pytest.raises(ConfigError, match=r"^inline\.yaml:1:10: field 'version'"):
+        loads("version: 2\nstrategy: plaid\norder: [flat]\n", "x", file="inline.yaml")
+    assert loads("version: 1\nstrategy: plaid\norder: [flat]\n", "x").name == "x"
+
+
+# ----------------------------------------------------------------------------------------
+# fingerprints and plans
+# ----------------------------------------------------------------------------------------
+def fps(tmp_path, text):
+    return {p.step.id: p.fingerprint for p in plan(compile_text(tmp_path, text), MemoryStore())}
+
+
+def test_description_does_not_change_fingerprints(tmp_path):
+    a = fps(tmp_path, BASE)
+    text = BASE.replace("  - id: flat\n", "  - id: flat\n    description: other words\n")
+    text = text.replace("description: a small explicit curriculum", "description: changed")
+    assert fps(tmp_path, text) == a
+
+
+def test_settings_change_own_and_children_fingerprints(tmp_path):
+    a = fps(tmp_path, BASE)
+    b = fps(tmp_path, BASE.replace("learn: {task: flat}", "learn: {task: flat, settings: {lr: 0.001}}"))
+    assert all(a[k] != b[k] for k in a)  # flat changed, and everything downstream of it
+    c = fps(tmp_path, BASE.replace("tasks: [flat, steep]}", "tasks: [flat, steep], episodes: 3}"))
+    assert c["eval"] != a["eval"] and all(c[k] == a[k] for k in a if k != "eval")
+
+
+def test_parent_setting_changes_child_only_downstream(tmp_path):
+    a = fps(tmp_path, BASE)
+    b = fps(tmp_path, BASE.replace("budget: transfer", "budget: 999"))
+    assert b["incline"] != a["incline"] and b["flat+incline"] != a["flat+incline"]
+    assert b["flat"] == a["flat"] and b["flat-sighted"] == a["flat-sighted"]
+
+
+def test_fingerprint_reads_input_file_contents(tmp_path):
+    text = BASE.replace("inject: {from: flat,", "inject: {from: in.pt,")
+    (tmp_path / "in.pt").write_bytes(b"one")
+    steps = compile_text(tmp_path, text)
+    s = by_id(steps)["flat-sighted"]
+    a = fingerprint(s, {}, root=tmp_path)
+    (tmp_path / "in.pt").write_bytes(b"two!")
+    b = fingerprint(s, {}, root=tmp_path)
+    assert a != b
+    (tmp_path / "in.pt").unlink()
+    planned = {p.step.id: p for p in plan(steps, MemoryStore(), root=tmp_path)}
+    assert planned["flat-sighted"].status == "blocked"
+    assert "in.pt" in planned["flat-sighted"].detail
+    assert planned["incline"].status == "blocked"  # waits on it
+
+
+def test_fingerprint_changes_with_format_version(tmp_path):
+    s = compile_text(tmp_path, BASE)[0]
+    assert fingerprint(s, {}, format_version=1) != fingerprint(s, {}, format_version=2)
+
+
+def finished(p):
+    return {"started": 1.0, "finished": 2.0, "fingerprint": p.fingerprint,
+            "params_fingerprint": p.params_fingerprint,
+            "parent_fingerprints": p.parent_fingerprints, "artifact": f"{p.step.id}.pt"}
+
+
+def test_plan_reasons(tmp_path):
+    steps = compile_text(tmp_path, BASE)
+    first = plan(steps, MemoryStore())
+    assert {p.reason for p in first} == {"missing"}
+    store = MemoryStore({p.step.id: finished(p) for p in first})
+    again = plan(steps, store)
+    assert [(p.status, p.reason) for p in again] == [("skip", "cached")] * len(steps)
+
+    # the incline budget changes: incline's settings changed, its children's parent changed
+    changed = compile_text(tmp_path, BASE.replace("budget: transfer", "budget: 999"))
+    r = {p.step.id: p.reason for p in plan(changed, store)}
+    assert r == {"flat": "cached", "flat-sighted": "cached", "incline": "settings changed",
+                 "flat+incline": "parent changed", "eval": "parent changed"}
+
+    # started but not finished -> incomplete; a never-recorded parent reruns its children
+    store.records["incline"] = {"started": 1.0, "fingerprint": again[2].fingerprint}
+    del store.records["flat"]
+    r = {p.step.id: p.reason for p in plan(steps, store)}
+    assert r["flat"] == "missing" and r["flat-sighted"] == "parent changed"
+    assert r["incline"] == "incomplete"
+    assert r["flat+incline"] == "parent changed"
+
+
+def test_mermaid_and_dot_contain_every_step(tmp_path):
+    planned = plan(compile_text(tmp_path, BASE), MemoryStore())
+    m = mermaid(planned)
+    assert m.startswith("flowchart TD")
+    for p in planned:
+        assert p.step.id in m
+    assert m.count("-->") == 6  # flat->sighted->incline, sighted/incline->distill, 2 -> eval
+    d = dot(planned)
+    assert d.startswith("digraph") and all(f'"{p.step.id}"' in d for p in planned)
+    assert '"flat-sighted" -> "incline";' in d
+
+
+def test_dag_cycle_path_and_order():
+    g: DAG[str] = DAG()
+    for a, b in [("a", "b"), ("b", "c"), ("x", "c")]:
+        g.add_edge(a, b)
+    assert g.topological_order() == ["a", "b", "x", "c"]
+    g.add_edge("c", "a")
+    with pytest.raises(CycleError) as info:
+        g.topological_order()
+    assert info.value.path == ["a", "b", "c", "a"]
+
+
+# ----------------------------------------------------------------------------------------
+# property: any mutation gives a ConfigError naming the file, or a valid plan
+# ----------------------------------------------------------------------------------------
+VALID = yaml.safe_load(BASE)
+REF_FIELDS = [("learn", "from"), ("inject", "from"), ("distill", "init"), ("learn", "task")]
+ODD = st.one_of(st.none(), st.integers(-3, 10**7), st.booleans(), st.floats(allow_nan=False),
+                st.text(max_size=8), st.lists(st.integers(), max_size=2),
+                st.dictionaries(st.text(max_size=4), st.integers(), max_size=2))
+
+
+def _containers(obj, path=()):
+    """Every (path, dict-or-list) in obj."""
+    out = []
+    if isinstance(obj, (dict, list)):
+        out.append((path, obj))
+        items = obj.items() if isinstance(obj, dict) else enumerate(obj)
+        for k, v in items:
+            out += _containers(v, path + (k,))
+    return out
+
+
+@st.composite
+def mutated(draw):
+    doc = copy.deepcopy(VALID)
+    for _ in range(draw(st.integers(1, 3))):
+        op = draw(st.sampled_from(["delete", "rename", "retype", "unknown", "ref", "dup",
+                                   "cycle"]))
+        conts = _containers(doc)
+        _, c = draw(st.sampled_from(conts))
+        steps = doc.get("steps") if isinstance(doc, dict) else None
+        if op in ("delete", "rename", "retype") and c:
+            key = draw(st.sampled_from(list(c.keys()) if isinstance(c, dict) else range(len(c))))
+            if op == "delete":
+                del c[key]
+            elif op == "rename" and isinstance(c, dict):
+                c[draw(st.text(min_size=1, max_size=8))] = c.pop(key)
+            else:
+                c[key] = draw(ODD)
+        elif op == "unknown" and isinstance(c, dict):
+            c[draw(st.text(min_size=1, max_size=8))] = draw(ODD)
+        elif op == "ref" and isinstance(steps, list) and steps:
+            step = draw(st.sampled_from(steps))
+            kind, fld = draw(st.sampled_from(REF_FIELDS))
+            if isinstance(step, dict) and isinstance(step.get(kind), dict):
+                step[kind][fld] = draw(st.text(max_size=10) | st.sampled_from(
+                    ["flat", "incline", "eval", "x.pt", "flat-sighted"]))
+        elif op == "dup" and isinstance(steps, list) and steps:
+            steps.append(copy.deepcopy(draw(st.sampled_from(steps))))
+        elif op == "cycle" and isinstance(steps, list) and len(steps) >= 2:
+            i = draw(st.integers(0, len(steps) - 1))
+            j = draw(st.integers(i, len(steps) - 1))
+            a, b = steps[i], steps[j]
+            if isinstance(a, dict) and isinstance(b, dict) and isinstance(a.get("learn"), dict):
+                a["learn"]["from"] = b.get("id")
+    return doc
+
+
+@settings(max_examples=200, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(doc=mutated())
+def test_mutations_give_config_errors_or_plans(tmp_path, doc):
+    path = tmp_path / "mut.yaml"
+    path.write_text(yaml.safe_dump(doc, allow_unicode=True, sort_keys=False))
+    try:
+        steps = compile_curriculum(load_curriculum(path))
+    except ConfigError as exc:
+        assert str(path) in str(exc)
+        assert "\n" not in str(exc).strip()
+        return
+    planned = plan(steps, MemoryStore(), root=tmp_path)
+    assert len(planned) == len(steps) >= 1
+    assert all(p.reason in ("missing", "blocked") for p in planned)

@@ -158,7 +158,9 @@ def train(
 
 @app.command("eval")
 def eval_(
-    policies: Annotated[list[Path], typer.Argument(help="Policy files (.pt).")],
+    policies: Annotated[
+        list[Path], typer.Argument(help="Policy files (.pt) or run steps (curriculum:step).")
+    ],
     tasks: Annotated[str, typer.Option(help="Comma-separated tasks.")] = "flat",
     episodes: Annotated[int, typer.Option(help="Episodes per task.", min=1, max=256)] = 10,
     seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=0.1, max=100)] = 20.0,
@@ -173,6 +175,7 @@ def eval_(
 
     results = []
     for path in policies:
+        path = _resolve_policy(path)
         policy, manifest = artifact.load_policy(path)
         for t in _csv(tasks):
             r = evaluate(policy, t, episodes=episodes, seconds=seconds,
@@ -200,7 +203,9 @@ def eval_(
 @app.command()
 def render(
     policy: Annotated[
-        Optional[Path], typer.Argument(help="A policy file; omitted: the reference motion.")
+        Optional[Path],
+        typer.Argument(help="A policy file or a run step (curriculum:step); omitted: the "
+                            "reference motion."),
     ] = None,
     task: Annotated[str, typer.Option("--task", "-t", help="Task (terrain) to render on.")] = "flat",
     output: Annotated[Path, typer.Option("--output", "-o", help="Output .gif (or .mp4).")] = Path(
@@ -218,7 +223,7 @@ def render(
         from .policy import artifact
         from .policy.playback import render_policy
 
-        pol, _ = artifact.load_policy(policy)
+        pol, _ = artifact.load_policy(_resolve_policy(policy))
         path = render_policy(pol, output, task=task, seconds=seconds, seed=seed)
     out.print(f"wrote {path}")
 
@@ -299,6 +304,128 @@ def distill(
         command=command_line(),
     )
     _run_training(cfg, resume, force, f"distill {','.join(t for t, _ in exp)}")
+
+
+def _resolve_policy(ref: Path, runs: Path = Path("models")) -> Path:
+    """A policy file, or a step of a run: ``models/<curriculum>/<seed>/<step>``,
+    ``<curriculum>/<seed>/<step>`` or ``<curriculum>:<step>`` (seed 0)."""
+    text = str(ref)
+    candidates = [ref, Path(text + ".pt"), runs / (text + ".pt")]
+    if ":" in text:
+        cur, step = text.split(":", 1)
+        seed = "0"
+        if "@" in step:
+            step, seed = step.split("@", 1)
+        candidates.append(runs / cur / seed / f"{step}.pt")
+    for c in candidates:
+        if c.is_file():
+            return c
+    return ref  # the loader's error names the missing file
+
+
+@app.command()
+def validate(
+    curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
+) -> None:
+    """Validate a curriculum (schema, references, features, cycles) without running it."""
+    from .runner.execute import prepare
+
+    cur, runs = prepare(curriculum, Path("models"), None, Path("."))
+    n = len(runs[0].planned) if runs else 0
+    out.print(f"{curriculum}: valid — curriculum {cur.name!r}, {n} steps, "
+              f"seeds {[r.seed for r in runs]}")
+
+
+@app.command()
+def plan(
+    curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
+    fmt: Annotated[str, typer.Option("--format", help="text, mermaid or dot.")] = "text",
+    seed: Annotated[Optional[int], typer.Option(help="Only this seed.")] = None,
+    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+) -> None:
+    """Show every step, its kind, inputs and budget, and whether it will run and why."""
+    from .curriculum import dot, mermaid
+    from .runner.execute import prepare
+
+    if fmt not in ("text", "mermaid", "dot"):
+        raise PlaidError(f"--format must be text, mermaid or dot, not {fmt!r}")
+    _, runs = prepare(curriculum, runs_dir, None if seed is None else [seed], Path("."))
+    for r in runs:
+        if fmt == "mermaid":
+            out.print(mermaid(r.planned), markup=False, highlight=False)
+            continue
+        if fmt == "dot":
+            out.print(dot(r.planned), markup=False, highlight=False)
+            continue
+        table = Table(title=f"plan of {curriculum} (seed {r.seed}) in {r.store.dir}")
+        for col in ("step", "kind", "inputs", "budget", "will", "why"):
+            table.add_column(col)
+        for p in r.planned:
+            inputs = ", ".join(list(p.step.parents) + list(p.step.inputs)) or "scratch"
+            samples = p.step.params.get("samples")
+            table.add_row(p.step.id, p.step.kind, inputs,
+                          f"{samples:,}" if samples else "-",
+                          "[green]run[/]" if p.runs else ("[red]blocked[/]"
+                                                           if p.status == "blocked" else "skip"),
+                          p.reason + (f" ({p.detail})" if p.detail else ""))
+        out.print(table)
+
+
+@app.command()
+def run(
+    curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
+    seed: Annotated[Optional[list[int]], typer.Option(help="Run these seeds (default: the file's).")] = None,
+    jobs: Annotated[int, typer.Option(help="Independent steps run at once (processes).", min=1)] = 1,
+    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+    checkpoint_every: Annotated[float, typer.Option(help="Seconds between checkpoints.", min=0.5)] = 60.0,
+    report_dir: Annotated[
+        Optional[Path], typer.Option("--report", help="Write a report here when done.")
+    ] = None,
+) -> None:
+    """Run a curriculum: cached steps are skipped, interrupted ones resume."""
+    import time as _time
+
+    from .runner.execute import run_curriculum
+
+    t0 = _time.monotonic()
+
+    def event(kind: str, info: dict) -> None:
+        if kind == "plan":
+            status = "run" if info["status"] == "run" else info["status"]
+            out.print(f"  plan  seed {info['seed']}  {info['step']:<28} {info['kind']:<9} "
+                      f"{status} ({info['reason']})", highlight=False)
+        elif kind == "start":
+            out.print(f"[bold]▶ {info['step']}[/] ({info['kind']}, seed {info['seed']}, "
+                      f"{'resuming' if info['resume'] else info['reason']})")
+        elif kind == "finish":
+            ev = info.get("evaluation") or {}
+            figs = ", ".join(f"{k} {v['avg_reward'] if isinstance(v, dict) else v:.3f}"
+                             for k, v in ev.items())
+            out.print(f"  ✓ {info['step']}  {info.get('samples', 0):,} samples, "
+                      f"{info.get('wall_time_s', 0):.0f} s" + (f"; avg reward {figs}" if figs else ""))
+
+    runs = run_curriculum(curriculum, runs_dir, seeds=seed, jobs=jobs,
+                          checkpoint_every_s=checkpoint_every, on_event=event)
+    out.print(f"done in {_time.monotonic() - t0:.0f} s: "
+              + ", ".join(str(r.store.dir) for r in runs))
+    if report_dir is not None:
+        from .report import make_report
+
+        md = make_report([r.store.dir for r in runs], report_dir)
+        out.print(f"wrote {md}")
+
+
+@app.command()
+def report(
+    run_dirs: Annotated[list[Path], typer.Argument(help="Run directories (models/<curriculum>/<seed>).")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
+    gif: Annotated[bool, typer.Option(help="Render each final policy on mixed terrain.")] = True,
+) -> None:
+    """Markdown + PNG report: learning curves, final-policy and forgetting tables, GIFs."""
+    from .report import make_report
+
+    md = make_report(run_dirs, output, gif=gif)
+    out.print(f"wrote {md}")
 
 
 @models_app.command("show")

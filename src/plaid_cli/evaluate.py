@@ -25,6 +25,7 @@ import torch
 from .policy.networks import ActorCritic
 from .sim import biped
 from .sim.rewards import RewardConfig
+from .sim.tasks import TaskSpec
 from .sim.vec import VecBiped
 
 EVAL_SEED = 1_000_003
@@ -48,7 +49,7 @@ class WalkCriterion:
 
 def evaluate(
     policy: ActorCritic,
-    task: str = "flat",
+    task: "str | TaskSpec" = "flat",
     episodes: int = 10,
     seconds: float = 20.0,
     seed: int = EVAL_SEED,
@@ -92,7 +93,7 @@ def evaluate(
         torch.set_num_threads(old)
     t_alive = survived / biped.CONTROL_HZ
     out = {
-        "task": task,
+        "task": env.tasks[0].name,
         "episodes": episodes,
         "seconds": seconds,
         "avg_reward": float((total / steps).mean()),

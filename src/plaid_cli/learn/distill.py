@@ -125,6 +125,7 @@ class Distiller(Learner):
         super().__init__(student, env, settings, seed)
         self.experts = experts
         self.task_index = {e.task: i for i, e in enumerate(experts)}
+        self._specs = {t.name: t for t in env.tasks}  # custom tasks too, for reallocation
         self.opt = torch.optim.Adam(student.parameters(), lr=settings.lr)
         self.obs = torch.as_tensor(env.observe())
         cap, d = settings.buffer_size, env.obs_dim
@@ -149,7 +150,7 @@ class Distiller(Learner):
         tasks = [e.task for e, c in zip(self.experts, counts) for _ in range(c)]
         for i, t in enumerate(tasks):
             if self.env.tasks[i].name != t:
-                self.env.set_task(i, t)
+                self.env.set_task(i, self._specs[t])
 
     @torch.no_grad()
     def _targets(self, obs: torch.Tensor, which: np.ndarray):

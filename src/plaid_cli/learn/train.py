@@ -33,7 +33,7 @@ from ..errors import ConfigError, PlaidError
 from ..policy import artifact
 from ..policy.networks import ActorCritic, NetworkSpec
 from ..sim.rewards import RewardConfig
-from ..sim.tasks import get_task
+from ..sim.tasks import TaskSpec, get_task
 from ..sim.vec import VecBiped
 from .base import EpisodeStats, make_settings
 
@@ -65,7 +65,7 @@ class TrainConfig:
     """Everything that decides a training run's result (and the output place)."""
 
     out: Path
-    tasks: list[str] = field(default_factory=lambda: ["flat"])
+    tasks: list[str | TaskSpec] = field(default_factory=lambda: ["flat"])
     algo: str = "ppo"
     samples: int = 2_000_000
     seed: int = 0
@@ -79,7 +79,7 @@ class TrainConfig:
     command: str | None = None
     lineage: dict[str, Any] = field(default_factory=dict)
     #: distillation (algo "distill"): (task, expert file); init is the student's start
-    experts: list[tuple[str, Path]] = field(default_factory=list)
+    experts: list[tuple[str | TaskSpec, Path]] = field(default_factory=list)
 
 
 def paths(out: Path) -> dict[str, Path]:
@@ -169,9 +169,9 @@ def _distill_parts(cfg: TrainConfig):
         raise ConfigError("distillation needs at least one expert (--experts task=file.pt)")
     experts = []
     for task, path in cfg.experts:
-        get_task(task)
+        spec = get_task(task)
         pol, man = artifact.load_policy(path)
-        experts.append(Expert(task, pol, man["sha256"]))
+        experts.append(Expert(spec.name, pol, man["sha256"]))
     init = cfg.init
     if init is None:  # the paper: the student starts from the most recent policy
         init = max((p for _, p in cfg.experts), key=lambda p: artifact.read_manifest(p)["created"])
@@ -195,13 +195,12 @@ def train(
     """Run (or resume) a training run; returns the final artifact's manifest."""
     if cfg.algo not in learners():
         raise ConfigError(f"unknown learner {cfg.algo!r}; choose one of {sorted(learners())}")
-    for t in cfg.tasks:
-        get_task(t)
+    specs = [get_task(t) for t in cfg.tasks]
     learner_cls, settings_cls = learners()[cfg.algo]
     distill = cfg.algo == "distill"
     if distill:
         experts, student, parents = _distill_parts(cfg)
-        cfg.tasks = [t for t, _ in cfg.experts]
+        specs = [get_task(t) for t, _ in cfg.experts]
         cfg.lineage = {**cfg.lineage, "experts": {e.task: e.sha256 for e in experts}}
 
     def make_learner(policy):
@@ -229,7 +228,7 @@ def train(
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
     env = VecBiped(
-        settings.num_envs, _split_tasks(cfg.tasks, settings.num_envs), reward=cfg.reward,
+        settings.num_envs, _split_tasks(specs, settings.num_envs), reward=cfg.reward,
         seed=cfg.seed,
     )
     elapsed = 0.0
@@ -252,7 +251,7 @@ def train(
 
     def manifest_fields() -> dict[str, Any]:
         return dict(
-            tasks=list(cfg.tasks), learner=cfg.algo, settings=settings.model_dump(mode="json"),
+            tasks=[t.name for t in specs], learner=cfg.algo, settings=settings.model_dump(mode="json"),
             samples=int(learner.samples), wall_time_s=round(elapsed, 2),
             lineage={"parents": parents, **cfg.lineage},
             **({"command": cfg.command} if cfg.command else {}),
@@ -297,11 +296,11 @@ def train(
     if cfg.eval_episodes > 0:
         from ..evaluate import evaluate
 
-        for t in cfg.tasks:
+        for t in specs:
             r = evaluate(policy, t, episodes=cfg.eval_episodes, seconds=cfg.eval_seconds,
                          reward=cfg.reward)
             r.pop("per_episode", None)
-            evaluation[t] = r
+            evaluation[t.name] = r
     manifest = artifact.save_policy(cfg.out, policy, evaluation=evaluation, **manifest_fields())
     ckpt.unlink(missing_ok=True)
     return manifest

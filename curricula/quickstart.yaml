@@ -17,12 +17,12 @@ steps:
     inject: {from: models/flat.pt, features: [terrain], init: zero}
   - id: incline
     description: transfer learning from the sighted flat walker
-    learn: {task: incline, from: flat-sighted, budget: 150000}
+    learn: {task: incline, from: flat-sighted, budget: 400000}
   - id: flat+incline
     description: one policy for both terrains; the student starts from the incline expert
     distill:
       experts: {flat: models/flat.pt, incline: incline}
       init: incline
-      budget: 100000
+      budget: 150000
   - id: eval
     evaluate: {policies: [flat+incline], tasks: [flat, incline]}

@@ -74,7 +74,7 @@ def test_run_then_rerun_is_cached_and_plans_say_why(tmp_path):
     assert "Final policy" in report and "Forgetting" in report
     assert (tmp_path / "rep" / "learning_curves.png").stat().st_size > 1000
     # plaid eval accepts a run step as well as a file
-    plaid("eval", "tiny:both", "--episodes", 1, "--seconds", 0.2, cwd=tmp_path / "runs" / "..")
+    plaid("eval", "tiny:both", "--runs", "runs", "--episodes", 1, "--seconds", 0.2, cwd=tmp_path)
 
     finished = {k: v["finished"] for k, v in idx.items()}
     t0 = time.monotonic()

@@ -166,6 +166,7 @@ def eval_(
     seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=0.1, max=100)] = 20.0,
     seed: Annotated[Optional[int], typer.Option(help="Evaluation terrain seed.")] = None,
     json_out: Annotated[Optional[Path], typer.Option("--json", help="Also write JSON here.")] = None,
+    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
 ) -> None:
     """Evaluate policies: average reward per step, distance, speed, falls, time survived."""
     import json
@@ -175,7 +176,7 @@ def eval_(
 
     results = []
     for path in policies:
-        path = _resolve_policy(path)
+        path = _resolve_policy(path, runs_dir)
         policy, manifest = artifact.load_policy(path)
         for t in _csv(tasks):
             r = evaluate(policy, t, episodes=episodes, seconds=seconds,
@@ -213,6 +214,7 @@ def render(
     ),
     seconds: Annotated[float, typer.Option(help="Seconds of simulated time.", min=0.1, max=100)] = 4.0,
     seed: Annotated[int, typer.Option(help="Terrain seed.")] = 0,
+    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
 ) -> None:
     """Render a policy (or the reference motion) walking on a generated terrain."""
     from .sim.playback import render_reference
@@ -223,7 +225,7 @@ def render(
         from .policy import artifact
         from .policy.playback import render_policy
 
-        pol, _ = artifact.load_policy(_resolve_policy(policy))
+        pol, _ = artifact.load_policy(_resolve_policy(policy, runs_dir))
         path = render_policy(pol, output, task=task, seconds=seconds, seed=seed)
     out.print(f"wrote {path}")
 
@@ -426,6 +428,28 @@ def report(
 
     md = make_report(run_dirs, output, gif=gif)
     out.print(f"wrote {md}")
+
+
+@models_app.command("list")
+def models_list(
+    folder: Annotated[Path, typer.Argument(help="Folder to search (recursively).")] = Path("models"),
+) -> None:
+    """List the policy files under a folder: hash, tasks, features, learner, samples."""
+    from .errors import ArtifactError
+    from .policy import artifact
+
+    table = Table(title=f"policies under {folder}")
+    for col in ("file", "sha256", "tasks", "features", "learner", "samples"):
+        table.add_column(col)
+    for f in sorted(folder.rglob("*.pt")):
+        try:
+            m = artifact.read_manifest(f)
+        except ArtifactError as e:
+            table.add_row(str(f), "[red]unreadable[/]", str(e)[:60], "", "", "")
+            continue
+        table.add_row(str(f), m["sha256"][:12], ",".join(m["tasks"]),
+                      ",".join(m["network"]["features"]), str(m["learner"]), f"{m['samples']:,}")
+    out.print(table)
 
 
 @models_app.command("show")

@@ -74,7 +74,7 @@ def curve(run: dict) -> list[tuple[float, float, str, str]]:
             continue
         last = 0.0
         for row in csv.DictReader(open(metrics)):
-            r = row.get("charts/reward_per_step")
+            r = row.get("charts/avg_reward") or row.get("charts/reward_per_step")
             if r:
                 out.append((offset + float(row["samples"]), float(r),
                             "distill" if rec["kind"] == "distill" else "transfer", sid))
@@ -95,7 +95,8 @@ def final_and_own(run: dict) -> tuple[dict[str, float], dict[str, float]]:
     own: dict[str, float] = {}
     for sid in _order(run["steps"]):
         rec = run["steps"][sid]
-        if rec.get("kind") == "learn" and rec.get("finished"):
+        # a learn step's own figures, or those an inject step carries from its parent
+        if rec.get("kind") in ("learn", "inject") and rec.get("finished"):
             for task, r in (rec.get("evaluation") or {}).items():
                 own.setdefault(task, r["avg_reward"] if isinstance(r, dict) else float(r))
     return final, own
@@ -144,7 +145,7 @@ def make_report(run_dirs: list[Path], out: Path, gif: bool = True) -> Path:
             ax.fill_between(grid, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0),
                             color="k", alpha=0.15)
         ax.set(title=f"{method} ({len(rs)} seed{'s' * (len(rs) > 1)})",
-               xlabel="samples (cumulative over the curriculum)", ylabel="reward per step",
+               xlabel="samples (cumulative over the curriculum)", ylabel="average reward",
                ylim=(0, 1))
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right")
@@ -152,8 +153,8 @@ def make_report(run_dirs: list[Path], out: Path, gif: bool = True) -> Path:
     fig.savefig(out / "learning_curves.png", dpi=100)
     plt.close(fig)
     lines += ["## Learning curves", "",
-              "Reward per step of the training episodes; blue: transfer / RL phases, "
-              "orange: distillation.", "", "![learning curves](learning_curves.png)", ""]
+              "Average reward of the training episodes (per step over the 256-step limit, a fall "
+              "counting 0 for the rest); blue: transfer / RL phases, orange: distillation.", "", "![learning curves](learning_curves.png)", ""]
 
     # final-policy and forgetting tables
     tasks: list[str] = []

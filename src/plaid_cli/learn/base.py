@@ -56,6 +56,7 @@ class EpisodeStats:
 
     KEYS = (
         "charts/episode_return", "charts/episode_length", "charts/reward_per_step",
+        "charts/avg_reward",
         "charts/fall_rate", "charts/episodes",
     )
 
@@ -74,6 +75,8 @@ class EpisodeStats:
             "charts/episode_return": float(ret.mean()),
             "charts/episode_length": float(length.mean()),
             "charts/reward_per_step": float((ret / np.maximum(length, 1)).mean()),
+            # over the whole time limit, a fall counting 0 for the rest (evaluate's measure)
+            "charts/avg_reward": float(np.mean([e["return"] / e["max_steps"] for e in self.items])),
             "charts/fall_rate": float(np.mean([e["fall"] for e in self.items])),
             "charts/episodes": float(len(self.items)),
         }

@@ -248,6 +248,7 @@ class VecBiped:
                         "task": self.tasks[i].name,
                         "return": float(self.ep_return[i]),
                         "length": int(self.steps[i]),
+                        "max_steps": self.max_steps,
                         "distance": float(q[i, 0] - self.x0[i]) if not unstable[i] else 0.0,
                         "fall": bool(fall[i]),
                         "unstable": bool(unstable[i]),

@@ -107,13 +107,19 @@ defaults:
   distill_settings: {DTINY}
   eval: {{episodes: 1, seconds: 0.5}}
 """)
-    plaid("run", cur, "--runs", "runs", cwd=tmp_path)
-    idx = read_index(tmp_path / "runs" / strategy / "0")
-    assert idx and all(r.get("finished") for r in idx.values())
-    kinds = {r["kind"] for r in idx.values()}
-    assert "evaluate" in kinds and "learn" in kinds
-    if strategy in ("plaid", "parallel"):
-        assert "distill" in kinds
+    extra = []
+    if strategy == "parallel":  # independent learn steps, two at a time
+        extra = ["--jobs", 2]
+    if strategy == "tl_only":  # one run directory per seed
+        extra = ["--seed", 0, "--seed", 1]
+    plaid("run", cur, "--runs", "runs", *extra, cwd=tmp_path)
+    for seed in ([0, 1] if strategy == "tl_only" else [0]):
+        idx = read_index(tmp_path / "runs" / strategy / str(seed))
+        assert idx and all(r.get("finished") for r in idx.values())
+        kinds = {r["kind"] for r in idx.values()}
+        assert "evaluate" in kinds and "learn" in kinds
+        if strategy in ("plaid", "parallel"):
+            assert "distill" in kinds
 
 
 def test_bad_curriculum_is_a_clear_error(tmp_path):

@@ -61,26 +61,46 @@ def _order(steps: dict[str, dict]) -> list[str]:
     return sorted(steps, key=lambda s: steps[s].get("started", ""))
 
 
-def curve(run: dict) -> list[tuple[float, float, str, str]]:
-    """(cumulative samples, reward per step, phase, step) over the run's training steps."""
+def curve(run: dict) -> list[dict]:
+    """Training rows over the run's learn/distill steps in order: cumulative samples,
+    the step, its phase, and the metrics row (``charts/avg_reward[/<task>]``)."""
     out, offset = [], 0.0
     for sid in _order(run["steps"]):
         rec = run["steps"][sid]
         if rec.get("kind") not in ("learn", "distill") or not rec.get("finished"):
             continue
         f = Path(rec["artifact"]).with_suffix("")
-        metrics = f.with_name(f.name + ".metrics.csv")
+        metrics = f.with_name(f.name + ".metrics.jsonl")
         if not metrics.exists():
             continue
         last = 0.0
-        for row in csv.DictReader(open(metrics)):
-            r = row.get("charts/avg_reward") or row.get("charts/reward_per_step")
-            if r:
-                out.append((offset + float(row["samples"]), float(r),
-                            "distill" if rec["kind"] == "distill" else "transfer", sid))
-            last = float(row["samples"])
+        for line in metrics.read_text().splitlines():
+            row = json.loads(line)
+            out.append({"x": offset + row["samples"], "step": sid, "row": row,
+                        "phase": "distill" if rec["kind"] == "distill" else "transfer"})
+            last = row["samples"]
         offset += last
     return out
+
+
+def _task_series(c: list[dict], task: str) -> tuple[np.ndarray, np.ndarray]:
+    pts = [(p["x"], p["row"][f"charts/avg_reward/{task}"]) for p in c
+           if f"charts/avg_reward/{task}" in p["row"]]
+    if not pts:
+        return np.zeros(0), np.zeros(0)
+    x, y = zip(*pts)
+    return np.array(x), np.array(y)
+
+
+def _phases(c: list[dict]) -> list[tuple[float, float, str]]:
+    """(start, end, phase) intervals of the chain's steps."""
+    spans: list[list] = []
+    for p in c:
+        if spans and spans[-1][3] == p["step"]:
+            spans[-1][1] = p["x"]
+        else:
+            spans.append([spans[-1][1] if spans else 0.0, p["x"], p["phase"], p["step"]])
+    return [(a, b, ph) for a, b, ph, _ in spans]
 
 
 def final_and_own(run: dict) -> tuple[dict[str, float], dict[str, float]]:
@@ -126,35 +146,49 @@ def make_report(run_dirs: list[Path], out: Path, gif: bool = True) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     lines = ["# plaid report", "", f"Runs: {', '.join(str(r['dir']) for r in runs)}", ""]
 
-    # learning curves, one panel per method
-    fig, axes = plt.subplots(1, len(by_method), figsize=(6 * len(by_method), 3.5), squeeze=False)
-    for ax, (method, rs) in zip(axes[0], by_method.items()):
-        grid = None
-        curves = [curve(r) for r in rs]
-        for c in curves:
-            for phase, colour in (("transfer", "tab:blue"), ("distill", "tab:orange")):
-                pts = [(x, y) for x, y, ph, _ in c if ph == phase]
-                if pts:
-                    ax.scatter(*zip(*pts), s=3, color=colour, alpha=0.6,
-                               label=phase if c is curves[0] else None)
-        if len(curves) > 1 and all(curves):  # mean ± std over seeds on a common grid
-            xmax = min(c[-1][0] for c in curves)
-            grid = np.linspace(0, xmax, 100)
-            ys = np.array([np.interp(grid, [p[0] for p in c], [p[1] for p in c]) for c in curves])
-            ax.plot(grid, ys.mean(0), color="k", lw=1)
-            ax.fill_between(grid, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0),
-                            color="k", alpha=0.15)
-        ax.set(title=f"{method} ({len(rs)} seed{'s' * (len(rs) > 1)})",
-               xlabel="samples (cumulative over the curriculum)", ylabel="average reward",
-               ylim=(0, 1))
+    # learning curves: one panel per task, one line per method (mean ± std over seeds);
+    # the first method's distillation phases shaded orange (the paper's Figure 3)
+    curves = {m: [curve(r) for r in rs] for m, rs in by_method.items()}
+    all_tasks = []
+    for cs in curves.values():
+        for c in cs:
+            for p in c:
+                for k in p["row"]:
+                    if k.startswith("charts/avg_reward/") and k[18:] not in all_tasks:
+                        all_tasks.append(k[18:])
+    n = max(len(all_tasks), 1)
+    fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 3.5), squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, task in zip(axes[0], all_tasks):
+        for k, (method, cs) in enumerate(curves.items()):
+            series = [_task_series(c, task) for c in cs]
+            series = [(x, y) for x, y in series if len(x)]
+            if not series:
+                continue
+            col = colours[k % len(colours)]
+            if k == 0:
+                for a, b, ph in _phases(cs[0]):
+                    if ph == "distill":
+                        ax.axvspan(a, b, color="tab:orange", alpha=0.12, lw=0)
+            xmax = min(x[-1] for x, _ in series)
+            grid = np.linspace(min(x[0] for x, _ in series), xmax, 200)
+            ys = np.array([np.interp(grid, x, y) for x, y in series])
+            ax.plot(grid, ys.mean(0), color=col, lw=1.2, label=f"{method} ({len(series)})")
+            if len(series) > 1:
+                ax.fill_between(grid, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0),
+                                color=col, alpha=0.2)
+        ax.set(title=task, xlabel="samples (cumulative over the curriculum)",
+               ylabel="average reward", ylim=(0, 1))
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower right")
+        ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "learning_curves.png", dpi=100)
     plt.close(fig)
     lines += ["## Learning curves", "",
-              "Average reward of the training episodes (per step over the 256-step limit, a fall "
-              "counting 0 for the rest); blue: transfer / RL phases, orange: distillation.", "", "![learning curves](learning_curves.png)", ""]
+              "Average reward of the training episodes on each task (per step over the 256-step "
+              "limit, a fall counting 0 for the rest), mean ± std over seeds (run count in the "
+              "legend); orange background: distillation phases of the first method.", "",
+              "![learning curves](learning_curves.png)", ""]
 
     # final-policy and forgetting tables
     tasks: list[str] = []

@@ -80,6 +80,11 @@ class EpisodeStats:
             "charts/fall_rate": float(np.mean([e["fall"] for e in self.items])),
             "charts/episodes": float(len(self.items)),
         }
+        # per task (multi-task training and distillation; the report's per-task curves)
+        for task in sorted({e["task"] for e in self.items}):
+            mine = [e for e in self.items if e["task"] == task]
+            out[f"charts/avg_reward/{task}"] = float(
+                np.mean([e["return"] / e["max_steps"] for e in mine]))
         self.items = []
         return out
 

@@ -97,15 +97,17 @@ def select_index(groups) -> np.ndarray:
 
 
 def terrain_features(
-    heights: np.ndarray, x_min: float, dx: float, root_x: np.ndarray
+    heights: np.ndarray, x_min: float, dx: float, root_x: np.ndarray,
+    offsets: np.ndarray = TERRAIN_OFFSETS,
 ) -> np.ndarray:
-    """Ground heights ahead of/behind each pelvis, relative to the ground under it.
+    """Ground heights at ``root_x + offsets``, relative to the ground under each root.
 
-    heights: (N, K) one height profile per env on the grid ``x_min + dx * k``; root_x: (N,).
-    The interpolation is linear along x, the same surface MuJoCo's heightfield has.
+    heights: (N, K) one height profile per env on the grid ``x_min + dx * k`` (a broadcast
+    view of one profile works too); root_x: (N,). The interpolation is linear along x, the
+    same surface MuJoCo's heightfield has.
     """
     n, k = heights.shape
-    xs = np.concatenate([root_x[:, None], root_x[:, None] + TERRAIN_OFFSETS[None, :]], axis=1)
+    xs = np.concatenate([root_x[:, None], root_x[:, None] + offsets[None, :]], axis=1)
     u = np.clip((xs - x_min) / dx, 0.0, k - 1.000001)
     i = u.astype(np.intp)
     f = u - i

@@ -311,9 +311,11 @@ class Terrain:
 
         Paper (section 5): 50 heights from 0.5 m behind to 3 m ahead of the character.
         """
+        from .observations import terrain_features  # the env's own implementation
+
         root_x = np.atleast_1d(np.asarray(root_x, dtype=np.float64))
-        xs = root_x[:, None] + np.linspace(-behind, ahead, n)[None, :]
-        return self.height_at(xs) - self.height_at(root_x)[:, None]
+        heights = np.broadcast_to(self.heights, (len(root_x), NCOL))
+        return terrain_features(heights, X_MIN, DX, root_x, np.linspace(-behind, ahead, n))
 
     def hfield(self) -> tuple[np.ndarray, float]:
         """``(data, geom_z)``: hfield data (float32, ``NROW * NCOL``, both rows equal, in

@@ -138,7 +138,6 @@ class VecBiped:
         self.terrains: list[terrain_mod.Terrain | None] = [None] * n
         self.steps = np.zeros(n, dtype=np.int64)
         self.clip_t0 = np.zeros(n)
-        self.x0 = np.zeros(n)
         self.ep_return = np.zeros(n)
         self.rngs = [np.random.default_rng(seed + i) for i in range(n)]
         self._com_weights = self.ids.body_mass / self.ids.body_mass.sum()
@@ -186,12 +185,11 @@ class VecBiped:
         q[np.ix_(ids, ji)] = s.joints
         v[ids, 0] = s.root_vx
         v[ids, 1] = s.root_vz
-        v[ids, 2] = 0.0
+        v[ids, 2] = s.root_vpitch
         v[np.ix_(ids, jd)] = s.joint_vel
         self._ctrl[ids] = np.clip(s.joints, self.action_low, self.action_high)
         b.forward(ids, stage=_VEL_STAGE)
         self.steps[ids] = 0
-        self.x0[ids] = 0.0
         self.ep_return[ids] = 0.0
 
     # ------------------------------------------------------------------- step
@@ -249,7 +247,8 @@ class VecBiped:
                         "return": float(self.ep_return[i]),
                         "length": int(self.steps[i]),
                         "max_steps": self.max_steps,
-                        "distance": float(q[i, 0] - self.x0[i]) if not unstable[i] else 0.0,
+                        # every episode starts at x = 0
+                        "distance": float(q[i, 0]) if not unstable[i] else 0.0,
                         "fall": bool(fall[i]),
                         "unstable": bool(unstable[i]),
                     }

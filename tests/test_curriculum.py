@@ -116,7 +116,7 @@ def test_quickstart_is_small_and_starts_from_shipped_walker():
     assert s["flat-sighted"].inputs == ("models/flat.pt",)
     assert s["flat-sighted"].features == ("character", "terrain")
     total = sum(x.params.get("samples", 0) for x in steps)
-    assert total <= 300_000
+    assert total <= 600_000  # measured: the whole quickstart run took 5 min on 2 cores
     assert s["flat+incline"].params["experts"]["flat"]["policy"] == {"path": "models/flat.pt"}
     assert s["eval"].params["episodes"] == 5 and s["eval"].params["seconds"] == 10.0
 

@@ -83,6 +83,9 @@ def _start(out: Path, samples: int):
         [sys.executable, "-m", "plaid_cli.cli", "train", "--task", "flat", "--samples",
          str(samples), *TINY, "-o", str(out), "--checkpoint-every", "1", "--eval-episodes", "0"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        # a shell that started us in the background may have set SIGINT to "ignore", and a
+        # Python child then keeps ignoring it; a user's terminal never does that
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 

@@ -157,7 +157,7 @@ def make_report(run_dirs: list[Path], out: Path, gif: bool = True) -> Path:
                     if k.startswith("charts/avg_reward/") and k[18:] not in all_tasks:
                         all_tasks.append(k[18:])
     n = max(len(all_tasks), 1)
-    fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 3.5), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 3.5), squeeze=False, sharex=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, task in zip(axes[0], all_tasks):
         for k, (method, cs) in enumerate(curves.items()):

@@ -183,6 +183,7 @@ class Distiller(Learner):
         which_t = torch.as_tensor(which)
         obs = self.obs
         expert_acted = 0.0
+        seen = []
         with torch.no_grad():
             for _ in range(s.horizon):
                 e_mean, e_std, e_value = self._targets(obs, which)
@@ -193,6 +194,7 @@ class Distiller(Learner):
                 noise = torch.randn(mean.shape, generator=self.generator)
                 a = mean + s.noise * beta * std * noise
                 self._add(obs, e_mean, e_std, e_value, which_t)
+                seen.append(obs)
                 expert_acted += float(use_expert.float().mean())
                 r = env.step(student.to_env(a).numpy())
                 self.stats.add(r.episodes)
@@ -202,7 +204,7 @@ class Distiller(Learner):
         t_collect = time.perf_counter() - t0
         with torch_threads(s.update_threads):
             metrics = self._update()
-            student.update_norm(self.buf_obs[: self.size][-s.horizon * env.num_envs :])
+            student.update_norm(torch.cat(seen))  # this iteration's observations
         self._reallocate()
         dt = time.perf_counter() - t0
         metrics.update(self.stats.drain())

@@ -92,6 +92,11 @@ def test_student_must_read_what_its_experts_read():
     with pytest.raises(ConfigError, match="one expert per task"):
         check_experts(sighted, [Expert("flat", blind, "x"), Expert("flat", blind, "y")], "s")
     check_experts(sighted, [Expert("flat", blind, "x"), Expert("incline", sighted, "y")], "s")
+    other = policy(seed=2)
+    with torch.no_grad():
+        other.action_half.mul_(2.0)  # an expert for another action space
+    with pytest.raises(ConfigError, match="action space"):
+        check_experts(sighted, [Expert("flat", other, "z")], "s")
 
 
 def plaid(*args, check=True):

@@ -185,6 +185,15 @@ def run_step(job: StepJob) -> dict[str, Any]:
     raise PlaidError(f"step {job.step_id}: unknown kind {job.kind!r}")
 
 
+def _interrupted(path: Path, step_id: str) -> PlaidError:
+    from ..learn.train import Interrupted
+
+    return Interrupted(
+        f"interrupted in step {step_id!r}; its checkpoint (if it trains) and every finished "
+        f"step are kept. Run `plaid run {path}` again to continue where it stopped."
+    )
+
+
 @dataclass
 class SeedRun:
     seed: int
@@ -273,7 +282,14 @@ def run_curriculum(
             emit("start", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
                            "reason": p.reason, "resume": job.resume})
             r.store.started(p)
-            summary = run_step(job)
+            try:
+                summary = run_step(job)
+            except KeyboardInterrupt:  # between a step's checkpoints (inject, evaluate)
+                raise _interrupted(path, p.step.id) from None
+            except PlaidError as exc:
+                if getattr(exc, "exit_code", 2) == 130:  # the trainer saved a checkpoint
+                    raise _interrupted(path, p.step.id) from None
+                raise
             r.store.finished(p.step.id, summary)
             del pending[key]
             emit("finish", {"seed": r.seed, "step": p.step.id, **summary})

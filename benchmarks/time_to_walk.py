@@ -27,7 +27,6 @@ import argparse
 import json
 import os
 import platform
-import time
 from dataclasses import asdict
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")

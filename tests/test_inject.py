@@ -69,7 +69,7 @@ def test_manifest_records_parent_and_injected_features(tmp_path):
     old = trained_like_blind()
     m_old = artifact.save_policy(tmp_path / "blind.pt", old, tasks=["flat"])
     new = inject(old, ["terrain"])
-    m = artifact.save_policy(tmp_path / "sighted.pt", new, tasks=["flat"],
+    artifact.save_policy(tmp_path / "sighted.pt", new, tasks=["flat"],
                              lineage={"parents": [m_old["sha256"]], "injected": ["terrain"]})
     loaded, m2 = artifact.load_policy(tmp_path / "sighted.pt")
     assert m2["lineage"]["parents"] == [m_old["sha256"]]

@@ -16,7 +16,6 @@ curriculum are one *method*, their seeds averaged (mean ± std). The report has:
 
 from __future__ import annotations
 
-import csv
 import json
 from collections import defaultdict
 from pathlib import Path

@@ -30,7 +30,7 @@ def policy_frames(
         obs = r.obs
         q = env._qpos[0]
         x = float(q[0])
-        ground = float(terrain_mod.Terrain(task, env.heights[0]).height_at(np.array([x]))[0])
+        ground = float(env.terrains[0].height_at(np.array([x]))[0])
         cam_z = ground + 0.6 if cam_z is None else cam_z + 0.15 * (ground + 0.6 - cam_z)
         if k % every == 0:
             xpos, xmat = env.geom_frames(0)

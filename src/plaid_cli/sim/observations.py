@@ -96,21 +96,23 @@ def select_index(groups) -> np.ndarray:
     return np.concatenate([np.arange(OBS_DIM)[sl[g]] for g in check_groups(groups)])
 
 
-def terrain_features(
-    heights: np.ndarray, x_min: float, dx: float, root_x: np.ndarray,
-    offsets: np.ndarray = TERRAIN_OFFSETS,
-) -> np.ndarray:
-    """Ground heights at ``root_x + offsets``, relative to the ground under each root.
-
-    heights: (N, K) one height profile per env on the grid ``x_min + dx * k`` (a broadcast
-    view of one profile works too); root_x: (N,). The interpolation is linear along x, the
-    same surface MuJoCo's heightfield has.
-    """
+def ground_heights(heights: np.ndarray, x_min: float, dx: float, xs: np.ndarray) -> np.ndarray:
+    """Ground heights at xs (N, M) of each env's profile (heights (N, K) on the grid
+    ``x_min + dx * k``; a broadcast view of one profile works too). Linear along x: the
+    same surface MuJoCo's heightfield has; x outside the grid takes the edge value."""
     n, k = heights.shape
-    xs = np.concatenate([root_x[:, None], root_x[:, None] + offsets[None, :]], axis=1)
     u = np.clip((xs - x_min) / dx, 0.0, k - 1.000001)
     i = u.astype(np.intp)
     f = u - i
     rows = np.arange(n)[:, None]
-    h = heights[rows, i] * (1.0 - f) + heights[rows, i + 1] * f
-    return h[:, 1:] - h[:, :1]
+    return heights[rows, i] * (1.0 - f) + heights[rows, i + 1] * f
+
+
+def terrain_features(
+    heights: np.ndarray, x_min: float, dx: float, root_x: np.ndarray,
+    offsets: np.ndarray = TERRAIN_OFFSETS,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(ground under each root (N,), ground at ``root_x + offsets`` relative to it (N, M))."""
+    xs = np.concatenate([root_x[:, None], root_x[:, None] + offsets[None, :]], axis=1)
+    h = ground_heights(heights, x_min, dx, xs)
+    return h[:, 0], h[:, 1:] - h[:, :1]

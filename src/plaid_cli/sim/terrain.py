@@ -315,7 +315,7 @@ class Terrain:
 
         root_x = np.atleast_1d(np.asarray(root_x, dtype=np.float64))
         heights = np.broadcast_to(self.heights, (len(root_x), NCOL))
-        return terrain_features(heights, X_MIN, DX, root_x, np.linspace(-behind, ahead, n))
+        return terrain_features(heights, X_MIN, DX, root_x, np.linspace(-behind, ahead, n))[1]
 
     def hfield(self) -> tuple[np.ndarray, float]:
         """``(data, geom_z)``: hfield data (float32, ``NROW * NCOL``, both rows equal, in

@@ -59,15 +59,6 @@ def default_threads(num_envs: int) -> int:
     return max(1, min(num_envs, os.cpu_count() or 1))
 
 
-def _ground_under(heights: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Ground height under x for each env's profile (heights (n, NCOL), x (n,))."""
-    u = np.clip((x - terrain_mod.X_MIN) / terrain_mod.DX, 0.0, terrain_mod.NCOL - 1.000001)
-    i = u.astype(np.intp)
-    f = u - i
-    rows = np.arange(len(x))
-    return heights[rows, i] * (1 - f) + heights[rows, i + 1] * f
-
-
 class VecBiped:
     """N bipeds on their tasks' terrains, stepped in lockstep.
 
@@ -294,14 +285,13 @@ class VecBiped:
         vel = self._body_velocities(r) if body_vel is None else body_vel
         ph = 2.0 * np.pi * self.clip.phase(self.clip_time()[r])
         out = np.empty((n, obs_mod.OBS_DIM))
-        out[:, 0] = pelvis_z - _ground_under(heights, root_x)
+        under, ahead = obs_mod.terrain_features(heights, terrain_mod.X_MIN, terrain_mod.DX, root_x)
+        out[:, 0] = pelvis_z - under
         out[:, 1:25] = pos.reshape(n, -1)
         out[:, 25:49] = vel.reshape(n, -1)
         out[:, 49] = np.sin(ph)
         out[:, 50] = np.cos(ph)
-        out[:, obs_mod.N_CHARACTER:] = obs_mod.terrain_features(
-            heights, terrain_mod.X_MIN, terrain_mod.DX, root_x
-        )
+        out[:, obs_mod.N_CHARACTER:] = ahead
         if not np.isfinite(out).all():  # an exploded simulation; it is terminated
             np.nan_to_num(out, copy=False)
         np.clip(out, obs_mod.LOW, obs_mod.HIGH, out=out)
@@ -325,7 +315,9 @@ class VecBiped:
             # foot frame origins (the ankles) relative to the pelvis, as the reference's
             x.feet = self._xpos[:, self.ids.feet][..., [0, 2]] - pelvis[:, None, :]
             x.ref_feet = r["end_effector"]
-            x.root_height = q[:, 1] + biped.PELVIS_Z0 - _ground_under(self.heights, q[:, 0])
+            under = obs_mod.ground_heights(
+                self.heights, terrain_mod.X_MIN, terrain_mod.DX, q[:, :1])[:, 0]
+            x.root_height = q[:, 1] + biped.PELVIS_Z0 - under
             x.ref_root_height = r["root_z"]
         return rewards.compute(self.reward_cfg, x)
 

@@ -13,7 +13,8 @@ import torch
 
 from plaid_cli.errors import ConfigError
 from plaid_cli.learn.distill import (
-    DistillSettings, Distiller, Expert, allocation, beta_schedule, check_experts, distill_loss,
+    DistillSettings, Distiller, Expert, allocation, anneal_updates_for, beta_schedule,
+    budget_updates, check_experts, distill_loss,
 )
 from plaid_cli.policy.inject import inject
 from plaid_cli.policy.networks import ActorCritic, NetworkSpec
@@ -34,6 +35,64 @@ def test_beta_anneals_linearly_from_one_to_zero():
     assert beta_schedule(0, 100) == 1.0
     assert beta_schedule(25, 100) == pytest.approx(0.75)
     assert beta_schedule(100, 100) == 0.0 and beta_schedule(500, 100) == 0.0
+
+
+@pytest.mark.parametrize("samples", [2048, 150_000, 300_000, 2_000_000])
+def test_beta_reaches_zero_at_sixty_percent_of_any_budget(samples):
+    st = DistillSettings()
+    total = budget_updates(st, samples)
+    # 32 envs x 32 steps per iteration, 16 updates each
+    assert total == -(-samples // (32 * 32)) * 16
+    n = anneal_updates_for(st, samples)
+    assert n == max(1, round(0.6 * total))
+    assert beta_schedule(n, n) == 0.0 and beta_schedule(int(0.3 * total), n) > 0.4
+    # explicit settings win; with no budget known it is the paper's 10,000
+    assert anneal_updates_for(DistillSettings(anneal_updates=3000), samples) == 3000
+    assert anneal_updates_for(st, None) == 10_000
+    assert anneal_updates_for(DistillSettings(anneal_fraction=0.5), samples) == max(
+        1, round(0.5 * total))
+
+
+def test_prioritised_reallocation_labels_samples_by_the_terrain_they_were_taken_on():
+    # short episodes so that envs reset (and switch task) inside one iteration
+    env = VecBiped(4, ["flat"] * 4, seed=0, max_steps=5)
+    flat_e, gaps_e = inject(policy(seed=1), ["terrain"]), inject(policy(seed=2), ["terrain"])
+    student = inject(policy(seed=3), ["terrain"])
+    d = Distiller(student, [Expert("flat", flat_e, "a"), Expert("gaps", gaps_e, "b")], env,
+                  DistillSettings(num_envs=4, horizon=12, minibatch=8, weighting="prioritised",
+                                  buffer_size=1000), seed=0)
+    d.task_loss = np.array([0.0, 1.0])  # gaps is far worse: it gets most envs
+    d._reallocate()
+    assert [t.name for t in env.tasks] == ["flat"] * 4  # nothing changes before a reset
+    assert set(env.pending_tasks) and all(t.name == "gaps" for t in env.pending_tasks.values())
+    ground = []
+    step = env.step
+
+    def spy(actions):
+        ground.append([t.kind for t in env.terrains])
+        return step(actions)
+
+    env.step = spy
+    d.iterate()
+    labels = d.buf_task[: d.size].reshape(len(ground), 4).numpy()
+    names = np.array([[d.experts[k].task for k in row] for row in labels])
+    assert (names == np.array(ground)).all()
+    assert (names == "gaps").any() and (names == "flat").any()  # the switch happened
+
+
+def test_cli_distill_anneals_within_its_sample_budget(tmp_path):
+    tiny = ["--set", "num_envs=4", "--set", "horizon=8", "--set", "minibatch=16"]
+    flat = tmp_path / "flat.pt"
+    plaid("train", "--task", "flat", "--samples", 32, *tiny, "-o", flat, "--eval-episodes", 0)
+    out = tmp_path / "d.pt"
+    plaid("distill", "--experts", f"flat={flat}", f"incline={flat}", "--samples", 640, *tiny,
+          "--set", "updates_per_iter=2", "-o", out, "--eval-episodes", 0)
+    m = json.loads(plaid("models", "show", out, "--json").stdout)
+    # 640 samples = 20 iterations x 2 updates = 40 updates; 60 % of them is 24
+    assert m["settings"]["anneal_updates"] == 24
+    rows = [json.loads(ln) for ln in (tmp_path / "d.metrics.jsonl").read_text().splitlines()]
+    betas = [r["charts/beta"] for r in rows]
+    assert betas[0] == 1.0 and betas[-1] == 0.0 and rows[-1]["charts/expert_acted"] == 0.0
 
 
 def test_mse_and_kl_on_hand_made_data():

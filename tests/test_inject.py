@@ -45,6 +45,44 @@ def test_injected_policy_computes_exactly_the_old_function():
     assert all((w == 0).all() for w in connecting_weights(new))
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_injection_is_bit_identical_for_every_batch_size_and_thread_count(threads):
+    # the paper-sized network: a wide matmul is where summation order could differ
+    torch.manual_seed(3)
+    old = ActorCritic(NetworkSpec())
+    with torch.no_grad():
+        for prm in old.parameters():
+            prm.add_(0.05 * torch.randn_like(prm))
+        old.norm.update(torch.randn(300, 51) * 3 - 1)
+    new = inject(old, ["terrain"])
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        for n in (1, 3, 32, 257):
+            o = obs_batch(n, seed=n)
+            assert torch.equal(old.mean(o), new.mean(o)), n
+            assert torch.equal(old.value(o), new.value(o)), n
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_injected_inputs_normalise_from_their_own_first_samples():
+    old = trained_like_blind()  # 500 character samples seen
+    new = inject(old, ["terrain"])
+    nc = obs_mod.N_CHARACTER
+    assert torch.equal(new.norm.count[:nc], old.norm.count)
+    assert (new.norm.count[nc:] == 0).all()
+    o = obs_batch(200)
+    o[:, nc:] = 0.4 * o[:, nc:] + 3.0  # terrain heights: mean 3, std 2
+    new.update_norm(o)
+    # the terrain statistics are the batch's own, not 500/700 of the way to mean 0, var 1
+    assert torch.allclose(new.norm.mean[nc:], o[:, nc:].double().mean(0), atol=1e-9)
+    assert torch.allclose(new.norm.var[nc:], o[:, nc:].double().var(0, unbiased=False),
+                          atol=1e-9)
+    # the character statistics moved as a running average over 700 samples
+    assert (new.norm.count[:nc] == old.norm.count + 200).all()
+
+
 def test_gradients_reach_the_new_branch_after_one_step():
     new = inject(trained_like_blind(), ["terrain"])
     opt = torch.optim.SGD(new.parameters(), lr=0.1)

@@ -208,7 +208,7 @@ def test_mixed_sections() -> None:
         assert d.max() <= 0.9 + 1e-9
         for (_, _, before), (s, _, _) in zip(sec, sec[1:]):
             i = int(np.searchsorted(T.GRID, s, side="right"))  # first grid point past s
-            smooth = d[i - 1] <= DX * math.tan(math.radians(20)) + 1e-9
+            smooth = d[i - 1] <= DX * math.tan(math.radians(25)) + 1e-9  # incline's max
             step = before == "steps" and 0.05 - 1e-9 <= d[i - 1] <= 0.15 + 1e-9
             assert smooth or step, (s, before, d[i - 1])
     assert seen == {"flat", "incline", "steps", "slopes", "gaps"}
@@ -221,10 +221,36 @@ def test_mixed_has_gap_dips_and_restricted_kinds() -> None:
     t = T.generate(
         "mixed", T.make_params("mixed", {"kinds": ["incline"]}), np.random.default_rng(0)
     )
+    # incline sections are the incline task's own: 20-25 degrees uphill (paper, section 5)
     x, h = after_start(t)
-    ang = np.degrees(np.arctan(np.abs(np.diff(h) / DX)))
-    assert ang.max() <= 15 + 1e-6 and np.percentile(ang, 5) >= 5 - 1e-6
-    assert (np.diff(h) > 0).any() and (np.diff(h) < 0).any()  # up and down
+    rising = np.diff(h)[: int(np.argmax(np.diff(h) == 0)) or None]  # before any plateau
+    ang = np.degrees(np.arctan(rising / DX))
+    assert len(ang) > 100 and ang.min() >= 20 - 1e-6 and ang.max() <= 25 + 1e-6
+
+
+def test_mixed_sections_use_each_kind_defaults_and_overrides() -> None:
+    p = T.make_params("mixed", {})
+    kp = p.kind_params()
+    assert kp["incline"] == T.make_params("incline") and kp["gaps"] == T.make_params("gaps")
+    # gaps sections as deep as the gaps task's (not gentler)
+    t = T.generate("mixed", T.make_params("mixed", {"kinds": ["gaps"]}), np.random.default_rng(1))
+    assert t.heights.min() <= -0.85 + 1e-9
+    q = T.make_params("mixed", {"kinds": ["incline"], "section_params": {
+        "incline": {"angle_min_deg": -10, "angle_max_deg": -5}}})
+    t = T.generate("mixed", q, np.random.default_rng(0))
+    x, h = after_start(t)
+    ang = np.degrees(np.arctan(np.diff(h) / DX))
+    assert ang.max() <= -5 + 1e-6 and ang.min() >= -10 - 1e-6
+    # the same seed gives the same course; another seed another
+    a = T.generate("mixed", p, np.random.default_rng(7))
+    b = T.generate("mixed", p, np.random.default_rng(7))
+    c = T.generate("mixed", p, np.random.default_rng(8))
+    assert np.array_equal(a.heights, b.heights) and a.sections == b.sections
+    assert not np.array_equal(a.heights, c.heights)
+    with pytest.raises(ConfigError, match="section_params"):
+        T.make_params("mixed", {"section_params": {"steps": {"height_max": 9}}})
+    with pytest.raises(ConfigError):
+        T.make_params("mixed", {"section_params": {"lava": {}}})
 
 
 # --------------------------------------------------------------------------------------
@@ -422,6 +448,11 @@ def valid_params(draw: st.DrawFn, kind: str) -> dict[str, Any]:
                     max_size=5,
                 )
             )
+            continue
+        if name == "section_params":  # per-kind overrides: drawn from each kind's ranges
+            picked = draw(st.lists(st.sampled_from(["incline", "steps", "gaps"]), max_size=2,
+                                   unique=True))
+            out[name] = {k: draw(valid_params(k)) for k in picked}
             continue
         lo, hi = _bounds(cls, name)
         out[name] = draw(st.floats(lo, hi, allow_nan=False))

@@ -54,6 +54,9 @@ BUILTIN_BUDGETS: dict[str, dict[str, int]] = {
     # the paper's runs (FACTS.md: flat 1,500 rounds, transfers 400, distillation 100).
     "smoke": {"learn": 2048, "transfer": 2048, "distill": 2048},
     "quick": {"learn": 1_000_000, "transfer": 400_000, "distill": 300_000},
+    # `hour`: the five-skill PLAID curriculum in about an hour on 2 cores (the shipped
+    # models/plaid.pt); a hard terrain gets as many transfer samples as an easy one
+    "hour": {"learn": 600_000, "transfer": 600_000, "distill": 250_000},
     "paper": {"learn": 20_000_000, "transfer": 5_000_000, "distill": 2_000_000},
 }
 

@@ -4,7 +4,11 @@
   ``prioritised``: more envs for the tasks where the student is furthest from its expert).
 - In each env, the action applied comes from that task's expert with probability beta,
   else from the student; beta is annealed 1 -> 0 over ``anneal_updates`` gradient updates
-  (paper: 10,000), and the exploration noise is annealed with it.
+  (paper: 10,000; by default 60 % of the updates the sample budget gives, so the student
+  acts alone for the last 40 % whatever the budget), and the exploration noise with it.
+- ``weighting="prioritised"`` moves envs to the tasks the student imitates worst; an env
+  changes task only at its next reset, and every sample is labelled by the expert of the
+  terrain it was taken on.
 - The training target is always the task expert's action *mean* for the visited state
   (MSE on the mean, the paper; or ``loss="kl"``, the KL divergence between the expert's and
   the student's Gaussians, the paper's named future work). The critic is regressed toward
@@ -28,6 +32,7 @@ from pydantic import Field
 
 from ..errors import ConfigError
 from ..policy.networks import ActorCritic
+from ..sim.tasks import get_task
 from ..sim.vec import VecBiped
 from .base import Learner, LearnerSettings, torch_threads
 
@@ -39,7 +44,15 @@ class DistillSettings(LearnerSettings):
     updates_per_iter: int = Field(16, ge=1, description="gradient steps per iteration")
     minibatch: int = Field(512, ge=8, description="samples per gradient step")
     lr: float = Field(3e-4, gt=0, description="Adam learning rate")
-    anneal_updates: int = Field(10_000, ge=1, description="updates for beta 1 -> 0 (paper)")
+    anneal_updates: int | None = Field(
+        None, ge=1,
+        description="updates for beta 1 -> 0 (paper: 10,000); default: anneal_fraction of "
+        "the updates the step's sample budget gives",
+    )
+    anneal_fraction: float = Field(
+        0.6, gt=0, le=1,
+        description="with anneal_updates unset, beta reaches 0 at this fraction of the budget",
+    )
     noise: float = Field(1.0, ge=0, description="exploration std, x the acting policy's std, x beta")
     loss: Literal["mse", "kl"] = Field("mse", description="mse on the mean (paper) or kl")
     critic_coef: float = Field(0.5, ge=0, description="weight of the critic regression")
@@ -76,6 +89,23 @@ def check_experts(student: ActorCritic, experts: list[Expert], student_name: str
                 f"the {e.task} expert's action space differs from the student's "
                 f"({tuple(e.policy.action_mid.shape)} vs {tuple(student.action_mid.shape)})"
             )
+
+
+def budget_updates(settings: DistillSettings, samples: int) -> int:
+    """The gradient updates a distillation of ``samples`` env samples makes."""
+    per_iter = settings.horizon * settings.num_envs
+    return -(-int(samples) // per_iter) * settings.updates_per_iter
+
+
+def anneal_updates_for(settings: DistillSettings, samples: int | None) -> int:
+    """Updates over which beta goes 1 -> 0: ``anneal_updates`` when set, else
+    ``anneal_fraction`` of the updates that ``samples`` buys (the paper's 10,000 when no
+    budget is known)."""
+    if settings.anneal_updates is not None:
+        return settings.anneal_updates
+    if samples is None:
+        return 10_000
+    return max(1, round(settings.anneal_fraction * budget_updates(settings, samples)))
 
 
 def beta_schedule(update: int, anneal_updates: int) -> float:
@@ -120,9 +150,11 @@ class Distiller(Learner):
 
     def __init__(
         self, student: ActorCritic, experts: list[Expert], env: VecBiped,
-        settings: DistillSettings, seed: int = 0,
+        settings: DistillSettings, seed: int = 0, samples: int | None = None,
     ):
         super().__init__(student, env, settings, seed)
+        #: beta's schedule length; ``samples`` is the run's budget (see anneal_updates_for)
+        self.anneal_updates = anneal_updates_for(settings, samples)
         self.experts = experts
         self.task_index = {e.task: i for i, e in enumerate(experts)}
         self._specs = {t.name: t for t in env.tasks}  # custom tasks too, for reallocation
@@ -148,9 +180,8 @@ class Distiller(Learner):
             return
         counts = allocation(self.task_loss, self.env.num_envs, s.min_share)
         tasks = [e.task for e, c in zip(self.experts, counts) for _ in range(c)]
-        for i, t in enumerate(tasks):
-            if self.env.tasks[i].name != t:
-                self.env.set_task(i, self._specs[t])
+        for i, t in enumerate(tasks):  # each takes effect at that env's next reset
+            self.env.set_task(i, self._specs.get(t) or get_task(t))
 
     @torch.no_grad()
     def _targets(self, obs: torch.Tensor, which: np.ndarray):
@@ -178,14 +209,16 @@ class Distiller(Learner):
         s = self.settings
         env, student = self.env, self.policy
         t0 = time.perf_counter()
-        beta = beta_schedule(self.updates, s.anneal_updates)
-        which = self.env_expert()
-        which_t = torch.as_tensor(which)
+        beta = beta_schedule(self.updates, self.anneal_updates)
         obs = self.obs
         expert_acted = 0.0
         seen = []
         with torch.no_grad():
             for _ in range(s.horizon):
+                # the expert of the task each env is on now: a reallocated env changes
+                # task (and terrain) only when it resets, which can be mid-horizon
+                which = self.env_expert()
+                which_t = torch.as_tensor(which)
                 e_mean, e_std, e_value = self._targets(obs, which)
                 use_expert = torch.rand(env.num_envs, generator=self.generator) < beta
                 s_mean = student.mean(obs)

@@ -127,12 +127,19 @@ class MetricsLog:
             self.tb.close()
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as an interrupt so it takes Ctrl-C's clean path (exit 143)."""
+
+
+def raise_terminated(signum, frame):
+    """A SIGTERM handler: raise :class:`Terminated` (the runner installs it too)."""
+    raise Terminated
+
+
 @contextmanager
 def _sigterm_as_interrupt():
     """SIGTERM (a scheduler's kill) takes the same clean path as Ctrl-C."""
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
+    handler = raise_terminated
 
     try:
         old = signal.signal(signal.SIGTERM, handler)
@@ -203,10 +210,17 @@ def train(
 
     def make_learner(policy):
         if distill:
-            return learner_cls(policy, experts, env, settings, seed=cfg.seed)
+            # beta's schedule follows the step's budget unless anneal_updates is set
+            return learner_cls(policy, experts, env, settings, seed=cfg.seed,
+                               samples=cfg.samples)
         return learner_cls(policy, env, settings, seed=cfg.seed)
 
     settings = make_settings(settings_cls, cfg.settings, cfg.algo)
+    if distill:  # the manifest records the schedule actually used
+        from .distill import anneal_updates_for
+
+        settings = settings.model_copy(
+            update={"anneal_updates": anneal_updates_for(settings, cfg.samples)})
     files = paths(cfg.out)
     ckpt = files["checkpoint"]
     if ckpt.exists() and not resume and not force:
@@ -279,13 +293,16 @@ def train(
                 if time.monotonic() - last_ckpt >= cfg.checkpoint_every_s:
                     checkpoint()
                     last_ckpt = time.monotonic()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         elapsed = time.monotonic() - t_start
         checkpoint()
-        raise Interrupted(
+        stopped = Interrupted(
             f"interrupted at {learner.samples:,} samples; checkpoint saved to {ckpt}. "
             f"Rerun the same command with --resume to continue."
-        ) from None
+        )
+        if isinstance(exc, Terminated):
+            stopped.exit_code = 143  # 128 + SIGTERM, as a shell reports a TERM kill
+        raise stopped from None
     finally:
         log.close()
         env.close()

@@ -169,7 +169,7 @@ def _policy_manifest(
             "units": "rad PD targets",
         },
         "normalization": {
-            "count": float(policy.norm.count),
+            "count": float(policy.norm.count.max()),  # per input: state_dict norm.count
             "clip": float(policy.norm.clip),
             "stats": "state_dict norm.mean / norm.var",
         },
@@ -558,6 +558,10 @@ def _build(path: Path, manifest: dict[str, Any], state_dict: dict) -> ActorCriti
             "it was written by an incompatible plaid; re-create it"
         ) from e
     wanted = policy.state_dict()
+    count = state_dict.get("norm.count")
+    if isinstance(count, torch.Tensor) and count.dim() == 0 and "norm.count" in wanted:
+        # files before per-input counts: one sample count shared by every input
+        state_dict = {**state_dict, "norm.count": count.expand_as(wanted["norm.count"]).clone()}
     missing = sorted(set(wanted) - set(state_dict))
     unexpected = sorted(set(state_dict) - set(wanted))
     misshapen = [

@@ -9,7 +9,9 @@ policy and its critic compute exactly the old functions. ``init="small"`` uses t
 original code's 0.01 x random instead, which changes the function slightly.
 
 The observation normaliser keeps the old statistics for the old inputs and starts the
-new ones at mean 0, variance 1.
+new ones fresh (mean 0, variance 1, sample count 0), so they adapt from the first
+observations. The forward pass applies the old inputs' columns as their own linear map
+(``networks.Trunk``), so the injected policy's outputs are bit-identical to the old ones.
 """
 
 from __future__ import annotations
@@ -70,10 +72,13 @@ def inject(
                 layer.weight[:, :n_old] = old_layer.weight
                 layer.bias.copy_(old_layer.bias)
             new_t.out.load_state_dict(old_t.out.state_dict())
-        # normaliser: old statistics for the old inputs, neutral ones for the new
+        # normaliser: the old statistics for the old inputs; the new inputs start fresh
+        # (count 0), so their statistics come from the first observations folded in and
+        # are not held near mean 0 / var 1 by the old inputs' sample count
+        new.norm.reset(slice(None))
         new.norm.mean[:nc] = policy.norm.mean[:nc]
         new.norm.var[:nc] = policy.norm.var[:nc]
-        new.norm.count.copy_(policy.norm.count)
+        new.norm.count[:nc] = policy.norm.count[:nc]
     return new
 
 

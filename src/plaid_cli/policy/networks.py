@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
+from torch.nn import functional as F
 
 from ..sim import biped, observations as obs_mod
 
@@ -64,14 +65,24 @@ def normalize_spec(spec: NetworkSpec) -> NetworkSpec:
 
 
 class RunningNorm(nn.Module):
-    """Running mean / variance of the inputs (parallel Welford), saved with the policy."""
+    """Running mean / variance of the inputs (parallel Welford), saved with the policy.
+
+    Each input keeps its own sample count, so inputs added by injection start fresh
+    (count 0: their statistics are those of the first batch folded in) while the old
+    inputs keep theirs.
+    """
 
     def __init__(self, dim: int, clip: float = 10.0):
         super().__init__()
         self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
         self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
-        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+        self.register_buffer("count", torch.full((dim,), 1e-4, dtype=torch.float64))
         self.clip = clip
+
+    def reset(self, rows: slice) -> None:
+        """Forget the statistics of inputs ``rows`` (mean 0, var 1, count 0)."""
+        with torch.no_grad():
+            self.mean[rows], self.var[rows], self.count[rows] = 0.0, 1.0, 0.0
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -108,11 +119,25 @@ class Trunk(nn.Module):
         self.l2 = nn.Linear(h1 + extra, h2)
         self.out = nn.Linear(h2, n_out)
 
+    @staticmethod
+    def _layer(layer: nn.Linear, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """``layer(cat([x, z]))`` as the blind layer on ``x`` plus the branch's own term.
+
+        The columns that read ``x`` are applied as a linear map of their own (a contiguous
+        copy, the very shape and layout of the blind network's weight), so with the
+        branch's columns at zero (input injection) the result is bit-identical to the
+        blind network's on any backend, batch size and thread count: the added term is
+        exactly 0.
+        """
+        n = x.shape[-1]
+        w = layer.weight
+        return F.linear(x, w[:, :n].contiguous(), layer.bias) + F.linear(z, w[:, n:])
+
     def forward(self, c: torch.Tensor, t: torch.Tensor | None) -> torch.Tensor:
         if self.sighted:
             z = torch.relu(self.dense(torch.relu(self.conv(t.unsqueeze(1))).flatten(1)))
-            h = torch.relu(self.l1(torch.cat([c, z], dim=1)))
-            h = torch.relu(self.l2(torch.cat([h, z], dim=1)))
+            h = torch.relu(self._layer(self.l1, c, z))
+            h = torch.relu(self._layer(self.l2, h, z))
         else:
             h = torch.relu(self.l2(torch.relu(self.l1(c))))
         return self.out(h)

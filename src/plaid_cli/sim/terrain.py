@@ -171,11 +171,15 @@ class GapsParams(BaseModel):
 
 
 class MixedParams(BaseModel):
-    """Sections of random length, each a random kind with that kind's default parameters.
+    """Sections of random length, each a random kind with that kind's own parameters.
 
-    The paper (section 5) mixes the other terrains. Sections join continuously in height.
-    Incline sections go up or down by an angle in [incline_min_deg, incline_max_deg] (not
-    the 20-25 degree incline default) so a long mixed course stays walkable and bounded.
+    Paper (section 5): "a combination of the above terrains where a portion is randomly
+    chosen from the above terrain types". Each section is laid out by its kind's own
+    generator with that task's default parameters (a 20-25 degree uphill incline, 5-15 cm
+    steps, ...), unless ``section_params`` overrides some of them for that kind. Section
+    lengths are uniform in [section_min, section_max] m; the kind of each is drawn
+    uniformly from ``kinds``. Sections join continuously in height, all drawn from the
+    episode's seeded generator.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -186,17 +190,24 @@ class MixedParams(BaseModel):
         min_length=1,
         description="kinds a section is drawn from, uniformly (repeat a kind to weight it)",
     )
-    incline_min_deg: float = Field(
-        5.0, ge=0.0, le=35.0, description="smallest incline-section angle (degrees, up or down)"
-    )
-    incline_max_deg: float = Field(
-        15.0, ge=0.0, le=35.0, description="largest incline-section angle (degrees, up or down)"
+    section_params: dict[TerrainKind, dict[str, Any]] = Field(
+        default_factory=dict,
+        description="per kind, overrides of that kind's default parameters in its sections",
     )
 
     @model_validator(mode="after")
     def _ordered(self) -> MixedParams:
-        _check_ranges(self, ("section_min", "section_max"), ("incline_min_deg", "incline_max_deg"))
+        _check_ranges(self, ("section_min", "section_max"))
+        for kind, overrides in self.section_params.items():
+            try:
+                make_params(kind, overrides)
+            except ConfigError as e:
+                raise ValueError(f"section_params.{kind}: {e}") from None
         return self
+
+    def kind_params(self) -> dict[str, BaseModel]:
+        """Each basic kind's parameters in a mixed course: its defaults + overrides."""
+        return {k: make_params(k, self.section_params.get(k)) for k in _BASIC_KINDS}
 
 
 #: terrain kind -> its parameter model
@@ -216,7 +227,7 @@ LAYOUT: dict[str, str] = {
     "steps": "flat treads 1.0-1.5 m long, each step up 5-15 cm",
     "slopes": "continuous ground, its slope changed every 10 cm by up to +-20 deg (max 20)",
     "gaps": "flat ground 2.0-2.5 m long between gaps 25-30 cm wide and 85-90 cm deep",
-    "mixed": "4-8 m sections of flat, incline (+-5-15 deg), steps, slopes and gaps, continuous",
+    "mixed": "4-8 m sections of flat, incline, steps, slopes and gaps (their own defaults)",
 }
 
 
@@ -494,7 +505,7 @@ def _mixed(
 ) -> tuple[np.ndarray, tuple[tuple[float, float, str], ...]]:
     heights = np.zeros(NCOL)
     sections = []
-    defaults = {k: TERRAINS[k]() for k in _BASIC_KINDS}
+    params = p.kind_params()
     start, offset = START_FLAT, 0.0
     while start < X_MAX:
         end = min(start + rng.uniform(p.section_min, p.section_max), X_MAX)
@@ -502,11 +513,7 @@ def _mixed(
         lo = int(np.searchsorted(GRID, start, side="right"))
         hi = int(np.searchsorted(GRID, end, side="right"))
         u = GRID[lo:hi] - start
-        if kind == "incline":
-            angle = rng.uniform(p.incline_min_deg, p.incline_max_deg) * rng.choice((-1.0, 1.0))
-            local, end_h = _slant(u, end - start, angle)
-        else:
-            local, end_h = _LOCAL[kind](u, end - start, defaults[kind], rng)
+        local, end_h = _LOCAL[kind](u, end - start, params[kind], rng)
         heights[lo:hi] = offset + local
         offset += end_h
         sections.append((start, end, kind))

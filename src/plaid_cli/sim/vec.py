@@ -97,6 +97,7 @@ class VecBiped:
             raise SimulationError(f"got {len(tasks)} tasks for {n} envs")
         self.tasks: list[TaskSpec] = [get_task(t) for t in tasks]
         self._terrain_params = [t.terrain_params() for t in self.tasks]
+        self._pending: dict[int, TaskSpec] = {}
         self.reward_cfg = reward or rewards.RewardConfig()
         self.max_steps = int(max_steps)
         self.autoreset = autoreset
@@ -140,10 +141,23 @@ class VecBiped:
         self.rngs[i] = np.random.default_rng(seed)
 
     def set_task(self, i: int, task: str | TaskSpec) -> None:
-        """Give env i another task; it takes effect at env i's next reset."""
+        """Give env i another task from its next reset on.
+
+        Until then ``tasks[i]`` keeps naming the task whose terrain env i is on, so a
+        caller that labels observations by ``tasks`` (distillation) never pairs a task's
+        expert with another task's ground. A second call before the reset replaces the
+        first; asking for the current task cancels a pending change.
+        """
         spec = get_task(task)
-        self.tasks[i] = spec
-        self._terrain_params[i] = spec.terrain_params()
+        if spec == self.tasks[i]:
+            self._pending.pop(i, None)
+        else:
+            self._pending[i] = spec
+
+    @property
+    def pending_tasks(self) -> dict[int, TaskSpec]:
+        """Env index -> the task it takes at its next reset (set by :meth:`set_task`)."""
+        return dict(self._pending)
 
     def reset_all(self, seed: int | None = None) -> np.ndarray:
         """Start a new episode in every env; with seed, restart env i's stream at seed + i.
@@ -162,6 +176,9 @@ class VecBiped:
         b.reset(ids, stage=int(mujoco.mjtStage.mjSTAGE_NONE))
         ji, jd = self.ids.joint_qpos, self.ids.joint_dof
         for i in ids:
+            if i in self._pending:  # a task change asked for by set_task starts now
+                self.tasks[i] = self._pending.pop(i)
+                self._terrain_params[i] = self.tasks[i].terrain_params()
             rng = self.rngs[i]
             t = self.tasks[i]
             ter = terrain_mod.generate(t.terrain, self._terrain_params[i], rng)

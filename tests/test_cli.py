@@ -61,3 +61,26 @@ def test_bad_output_suffix_is_a_clear_error(tmp_path):
 def test_usage_error_exit_code():
     proc = plaid("render", "--seconds", "-3", check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_eval_scores_the_same_episodes_under_both_reward_presets(tmp_path):
+    out = tmp_path / "e.json"
+    p = plaid("eval", "models/flat.pt", "--tasks", "flat", "--episodes", "2", "--seconds", "1",
+              "--reward", "paper,terrainrl", "--json", str(out))
+    assert "(terrainrl)" in p.stdout.replace("\n", "")
+    (r,) = json.loads(out.read_text())
+    assert r["avg_reward_paper"] == r["avg_reward"] and r["reward"] == "paper"
+    assert 0 < r["avg_reward_terrainrl"] <= 1 and r["avg_reward_terrainrl"] != r["avg_reward"]
+    only = json.loads((plaid("eval", "models/flat.pt", "--tasks", "flat", "--episodes", "2",
+                             "--seconds", "1", "--reward", "terrainrl", "--json", str(out))
+                       and out).read_text())[0]
+    assert only["avg_reward"] == r["avg_reward_terrainrl"]  # the same episodes, rescored
+    bad = plaid("eval", "models/flat.pt", "--reward", "bogus", check=False)
+    assert bad.returncode != 0 and "Traceback" not in bad.stderr and "preset" in bad.stderr
+
+
+def test_render_a_policy_on_several_terrains_in_one_gif(tmp_path):
+    one, two = tmp_path / "one.gif", tmp_path / "two.gif"
+    plaid("render", "models/flat.pt", "--task", "flat", "--seconds", "0.5", "-o", str(one))
+    plaid("render", "models/flat.pt", "--task", "flat,steps", "--seconds", "0.5", "-o", str(two))
+    assert Image.open(two).n_frames == 2 * Image.open(one).n_frames

@@ -165,6 +165,9 @@ def eval_(
     episodes: Annotated[int, typer.Option(help="Episodes per task.", min=1, max=256)] = 10,
     seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=0.1, max=100)] = 20.0,
     seed: Annotated[Optional[int], typer.Option(help="Evaluation terrain seed.")] = None,
+    reward: Annotated[str, typer.Option(
+        help="Reward preset(s) to score with, comma-separated: paper, terrainrl "
+             "(e.g. paper,terrainrl prints both side by side).")] = "paper",
     json_out: Annotated[Optional[Path], typer.Option("--json", help="Also write JSON here.")] = None,
     runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
 ) -> None:
@@ -173,24 +176,35 @@ def eval_(
 
     from .evaluate import EVAL_SEED, evaluate
     from .policy import artifact
+    from .sim.rewards import make_reward_config
 
+    presets = _csv(reward)
+    configs = {name: make_reward_config(name) for name in presets}
     results = []
     for path in policies:
         path = _resolve_policy(path, runs_dir)
         policy, manifest = artifact.load_policy(path)
         for t in _csv(tasks):
-            r = evaluate(policy, t, episodes=episodes, seconds=seconds,
-                         seed=EVAL_SEED if seed is None else seed)
-            r["policy"] = str(path)
-            r["sha256"] = manifest["sha256"]
-            results.append(r)
+            first = None
+            for name, cfg in configs.items():
+                r = evaluate(policy, t, episodes=episodes, seconds=seconds,
+                             seed=EVAL_SEED if seed is None else seed, reward=cfg)
+                r.update(policy=str(path), sha256=manifest["sha256"], reward=name)
+                if first is None:
+                    first = r
+                else:  # the same episodes (the reward does not act): one row, both scores
+                    first[f"avg_reward_{name}"] = r["avg_reward"]
+                    first[f"avg_reward_alive_{name}"] = r["avg_reward_alive"]
+            first[f"avg_reward_{presets[0]}"] = first["avg_reward"]
+            results.append(first)
     table = Table(title=f"evaluation: {episodes} episodes x {seconds:g} s")
-    for col in ("policy", "task", "avg reward", "alive reward", "distance m", "speed m/s",
+    rewards = [f"avg reward ({n})" for n in presets] if len(presets) > 1 else ["avg reward"]
+    for col in ("policy", "task", *rewards, "alive reward", "distance m", "speed m/s",
                 "falls", "survived s", "joint err rad"):
         table.add_column(col, justify="left" if col in ("policy", "task") else "right")
     for r in results:
         table.add_row(
-            Path(r["policy"]).name, r["task"], f"{r['avg_reward']:.3f}",
+            Path(r["policy"]).name, r["task"], *(f"{r[f'avg_reward_{n}']:.3f}" for n in presets),
             f"{r['avg_reward_alive']:.3f}", f"{r['distance']:.1f}", f"{r['speed']:.2f}",
             f"{r['falls']}/{r['episodes']}", f"{r['time_survived']:.1f}", f"{r['joint_error']:.3f}",
         )
@@ -208,7 +222,9 @@ def render(
         typer.Argument(help="A policy file or a run step (curriculum:step); omitted: the "
                             "reference motion."),
     ] = None,
-    task: Annotated[str, typer.Option("--task", "-t", help="Task (terrain) to render on.")] = "flat",
+    task: Annotated[str, typer.Option(
+        "--task", "-t", help="Task (terrain) to render on; a policy: several, comma-separated, "
+        "one after the other in one animation.")] = "flat",
     output: Annotated[Path, typer.Option("--output", "-o", help="Output .gif (or .mp4).")] = Path(
         "out.gif"
     ),
@@ -226,7 +242,7 @@ def render(
         from .policy.playback import render_policy
 
         pol, _ = artifact.load_policy(_resolve_policy(policy, runs_dir))
-        path = render_policy(pol, output, task=task, seconds=seconds, seed=seed)
+        path = render_policy(pol, output, task=_csv(task), seconds=seconds, seed=seed)
     out.print(f"wrote {path}")
 
 
@@ -325,6 +341,33 @@ def _resolve_policy(ref: Path, runs: Path = Path("models")) -> Path:
     return ref  # the loader's error names the missing file
 
 
+def _budget_help() -> str:
+    from .curriculum.schema import BUILTIN_BUDGETS
+
+    return ("Budget for this run instead of the file's defaults.budget: a preset ("
+            + ", ".join(BUILTIN_BUDGETS) + " or one of the file's budgets:) or a sample "
+            "count; fingerprinted as if the file said it.")
+
+
+BudgetOpt = Annotated[Optional[str], typer.Option("--budget", help=_budget_help())]
+SetOpt = Annotated[
+    Optional[list[str]],
+    typer.Option("--set", help="Override KEY=VALUE as if the file said it (repeatable): "
+                 "budget, reward, learner, eval.episodes, eval.seconds, a learner or "
+                 "distill setting (lr=1e-4, settings.K, distill_settings.K), or one step's "
+                 "STEP.KEY=VALUE (incline.budget=200000, incline.lr=1e-4)."),
+]
+NoReuseOpt = Annotated[
+    bool, typer.Option("--no-reuse", help="Do not reuse finished steps of other runs under "
+                       "--runs with the same fingerprint; train them here.")]
+
+
+def _overrides(budget: Optional[str], sets: Optional[list[str]]) -> list:
+    from .curriculum.overrides import parse_overrides
+
+    return parse_overrides(sets, budget)
+
+
 @app.command()
 def validate(
     curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
@@ -332,7 +375,7 @@ def validate(
     """Validate a curriculum (schema, references, features, cycles) without running it."""
     from .runner.execute import prepare
 
-    cur, runs = prepare(curriculum, Path("models"), None, Path("."))
+    cur, runs = prepare(curriculum, Path("models"), None, Path("."), reuse=False)
     n = len(runs[0].planned) if runs else 0
     out.print(f"{curriculum}: valid — curriculum {cur.name!r}, {n} steps, "
               f"seeds {[r.seed for r in runs]}")
@@ -342,8 +385,11 @@ def validate(
 def plan(
     curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
     fmt: Annotated[str, typer.Option("--format", help="text, mermaid or dot.")] = "text",
-    seed: Annotated[Optional[int], typer.Option(help="Only this seed.")] = None,
+    seed: Annotated[Optional[list[int]], typer.Option(help="Only these seeds.")] = None,
     runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+    budget: BudgetOpt = None,
+    set_: SetOpt = None,
+    no_reuse: NoReuseOpt = False,
 ) -> None:
     """Show every step, its kind, inputs and budget, and whether it will run and why."""
     from .curriculum import dot, mermaid
@@ -351,7 +397,8 @@ def plan(
 
     if fmt not in ("text", "mermaid", "dot"):
         raise PlaidError(f"--format must be text, mermaid or dot, not {fmt!r}")
-    _, runs = prepare(curriculum, runs_dir, None if seed is None else [seed], Path("."))
+    _, runs = prepare(curriculum, runs_dir, seed or None, Path("."),
+                      overrides=_overrides(budget, set_), reuse=not no_reuse)
     for r in runs:
         if fmt == "mermaid":
             out.print(mermaid(r.planned), markup=False, highlight=False)
@@ -367,8 +414,10 @@ def plan(
             samples = p.step.params.get("samples")
             table.add_row(p.step.id, p.step.kind, inputs,
                           f"{samples:,}" if samples else "-",
-                          "[green]run[/]" if p.runs else ("[red]blocked[/]"
-                                                           if p.status == "blocked" else "skip"),
+                          "[cyan]reuse[/]" if p.reason == "reused" else (
+                              "[green]run[/]" if p.runs else ("[red]blocked[/]"
+                                                            if p.status == "blocked" else "skip")),
+                          p.detail if p.reason == "reused" else
                           p.reason + (f" ({p.detail})" if p.detail else ""))
         out.print(table)
 
@@ -383,31 +432,26 @@ def run(
     report_dir: Annotated[
         Optional[Path], typer.Option("--report", help="Write a report here when done.")
     ] = None,
+    budget: BudgetOpt = None,
+    set_: SetOpt = None,
+    no_reuse: NoReuseOpt = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No plan lines or progress; "
+                                        "one line per step started and finished.")] = False,
 ) -> None:
     """Run a curriculum: cached steps are skipped, interrupted ones resume."""
     import time as _time
 
+    from .learn.train import command_line
     from .runner.execute import run_curriculum
+    from .ui import RunProgress
 
     t0 = _time.monotonic()
-
-    def event(kind: str, info: dict) -> None:
-        if kind == "plan":
-            status = "run" if info["status"] == "run" else info["status"]
-            out.print(f"  plan  seed {info['seed']}  {info['step']:<28} {info['kind']:<9} "
-                      f"{status} ({info['reason']})", highlight=False)
-        elif kind == "start":
-            out.print(f"[bold]▶ {info['step']}[/] ({info['kind']}, seed {info['seed']}, "
-                      f"{'resuming' if info['resume'] else info['reason']})")
-        elif kind == "finish":
-            ev = info.get("evaluation") or {}
-            figs = ", ".join(f"{k} {v['avg_reward'] if isinstance(v, dict) else v:.3f}"
-                             for k, v in ev.items())
-            out.print(f"  ✓ {info['step']}  {info.get('samples', 0):,} samples, "
-                      f"{info.get('wall_time_s', 0):.0f} s" + (f"; avg reward {figs}" if figs else ""))
-
-    runs = run_curriculum(curriculum, runs_dir, seeds=seed, jobs=jobs,
-                          checkpoint_every_s=checkpoint_every, on_event=event)
+    overrides = _overrides(budget, set_)
+    with RunProgress(err, log=out, quiet=quiet) as progress:
+        runs = run_curriculum(curriculum, runs_dir, seeds=seed, jobs=jobs,
+                              checkpoint_every_s=checkpoint_every, on_event=progress.handle,
+                              overrides=overrides, reuse=not no_reuse,
+                              command=command_line())
     out.print(f"done in {_time.monotonic() - t0:.0f} s: "
               + ", ".join(str(r.store.dir) for r in runs))
     if report_dir is not None:

@@ -49,9 +49,14 @@ def policy_frames(
     return frames
 
 
-def render_policy(policy: ActorCritic, out: str | Path, task: str = "flat", seconds: float = 10.0,
-                  seed: int = 0, fps: float = 15.0) -> Path:
-    """Write a GIF (or MP4) of the policy on task's terrain."""
+def render_policy(policy: ActorCritic, out: str | Path, task: str | list[str] = "flat",
+                  seconds: float = 10.0, seed: int = 0, fps: float = 15.0) -> Path:
+    """Write a GIF (or MP4) of the policy on task's terrain; with several tasks, one
+    episode on each in turn (each frame names its task)."""
     from ..sim.render import save_animation
 
-    return save_animation(policy_frames(policy, task, seconds, seed, fps=fps), out, fps=fps)
+    tasks = [task] if isinstance(task, str) else list(task)
+    frames: list[np.ndarray] = []
+    for t in tasks:
+        frames += policy_frames(policy, t, seconds, seed, fps=fps)
+    return save_animation(frames, out, fps=fps)

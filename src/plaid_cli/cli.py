@@ -258,18 +258,11 @@ def inject(
 ) -> None:
     """Input injection: a policy that also reads new features and computes the same function."""
     from .learn.train import command_line
-    from .policy import artifact
-    from .policy.inject import inject as do_inject
+    from .runner.steps import inject_file
 
-    pol, manifest = artifact.load_policy(policy)
-    new = do_inject(pol, _csv(features), init=init, seed=seed)
-    m = artifact.save_policy(
-        output, new, tasks=manifest["tasks"], learner=manifest["learner"],
-        settings=manifest["settings"], samples=manifest["samples"],
-        wall_time_s=manifest["wall_time_s"], command=command_line(),
-        lineage={"parents": [manifest["sha256"]], "injected": _csv(features)},
-    )
-    out.print(f"wrote {output}  (reads {', '.join(new.spec.features)}; parent "
+    m, manifest = inject_file(policy, output, _csv(features), init=init, seed=seed,
+                              command=command_line())
+    out.print(f"wrote {output}  (reads {', '.join(m['network']['features'])}; parent "
               f"{manifest['sha256'][:12]}, sha256 {m['sha256'][:12]})")
 
 
@@ -327,17 +320,15 @@ def distill(
 def _resolve_policy(ref: Path, runs: Path = Path("models")) -> Path:
     """A policy file, or a step of a run: ``models/<curriculum>/<seed>/<step>``,
     ``<curriculum>/<seed>/<step>`` or ``<curriculum>:<step>`` (seed 0)."""
+    from .runner.store import resolve
+
     text = str(ref)
     candidates = [ref, Path(text + ".pt"), runs / (text + ".pt")]
-    if ":" in text:
-        cur, step = text.split(":", 1)
-        seed = "0"
-        if "@" in step:
-            step, seed = step.split("@", 1)
-        candidates.append(runs / cur / seed / f"{step}.pt")
     for c in candidates:
         if c.is_file():
             return c
+    if ":" in text:
+        return resolve(text, runs)  # the run store's record, or an error naming the step
     return ref  # the loader's error names the missing file
 
 
@@ -459,6 +450,40 @@ def run(
 
         md = make_report([r.store.dir for r in runs], report_dir)
         out.print(f"wrote {md}")
+
+
+@app.command()
+def status(
+    target: Annotated[Path, typer.Argument(help="A run directory (models/<curriculum>/<seed>) "
+                                           "or a curriculum file (every seed).")],
+    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+    budget: BudgetOpt = None,
+    set_: SetOpt = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """Which steps are done, running (by whom), interrupted or pending; samples, wall time,
+    evaluation."""
+    import json
+
+    from .runner.status import status as run_status
+
+    rows = run_status(target, runs_dir, _overrides(budget, set_) or None)
+    if json_out:
+        out.print_json(json.dumps(rows))
+        return
+    for r in rows:
+        h = r["holder"]
+        who = (f"running: pid {h.get('pid', '?')} on {h.get('host', '?')} since "
+               f"{h.get('started', '?')}" if h is not None else "not running")
+        table = Table(title=f"{r['dir']} ({who})")
+        for col in ("step", "kind", "state", "samples", "wall s", "evaluation (avg reward)"):
+            table.add_column(col, justify="right" if col in ("samples", "wall s") else "left")
+        for s in r["steps"]:
+            table.add_row(s["step"], s["kind"], s["state"],
+                          f"{s['samples']:,}" if isinstance(s["samples"], int) else "-",
+                          f"{s['wall_time_s']:.0f}" if isinstance(s["wall_time_s"], (int, float))
+                          else "-", s["evaluation"] or "-")
+        out.print(table)
 
 
 @app.command()

@@ -50,7 +50,9 @@ def load_run(run_dir: Path) -> dict[str, Any]:
     if not idx.exists():
         raise PlaidError(f"{run_dir} is not a plaid run directory (no index.json); give "
                          "directories like models/<curriculum>/<seed>")
-    data = json.loads(idx.read_text())
+    from .runner.store import read_index
+
+    data = read_index(idx)  # the run store's reader: a damaged index is a clear error
     return {"dir": run_dir, "curriculum": data.get("curriculum", run_dir.parent.name),
             "seed": data.get("seed"), "steps": data["steps"]}
 

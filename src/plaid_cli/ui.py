@@ -71,3 +71,160 @@ class TrainProgress:
                 f"reward/step {self._reward:.3f}  ep len {self._length:.0f}  eta {eta:.0f} s",
                 file=sys.stderr, flush=True,
             )
+
+
+def _num(v: float, fmt: str) -> str:
+    return "-" if v != v else format(v, fmt)  # NaN before the first finished episode
+
+
+class RunProgress:
+    """``plaid run``'s display, fed the runner's events (``handle(kind, info)``).
+
+    On a terminal: a live overall line (step k of n, samples, ETA) and a bar per running
+    step with samples/s, reward per step and episode length (several with ``--jobs``).
+    Off a terminal: one plain line per running step every ``every_s`` seconds. ``quiet``
+    drops the plan lines and the progress, keeping one line per step started / finished.
+    """
+
+    def __init__(self, console: Console, log: Console | None = None, quiet: bool = False,
+                 every_s: float = 15.0):
+        self.console = console
+        self.log_console = log or console
+        self.quiet = quiet
+        self.every_s = every_s
+        self.live = console.is_terminal and not quiet
+        self.n_steps = 0  # steps this run executes
+        self.k = 0  # steps started
+        self.total_samples = 0
+        self.done_samples = 0  # finished steps' samples trained in this run
+        self.steps: dict[tuple, dict] = {}
+        self._start = time.monotonic()
+        self._progress: Progress | None = None
+        self._overall = None
+
+    # -- context ---------------------------------------------------------------------
+    def __enter__(self) -> "RunProgress":
+        if self.live:
+            self._progress = Progress(
+                TextColumn("{task.description}"), BarColumn(bar_width=30),
+                TextColumn("{task.fields[info]}"), console=self.console, transient=True,
+            )
+            self._progress.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._progress is not None:
+            self._progress.__exit__(*exc)
+            self._progress = None
+
+    def log(self, text: str) -> None:
+        if self._progress is not None:
+            self._progress.console.print(text, highlight=False)
+        else:
+            self.log_console.print(text, highlight=False)
+
+    # -- figures ---------------------------------------------------------------------
+    def _run_samples(self) -> int:
+        return self.done_samples + sum(s["samples"] - s["first"] for s in self.steps.values())
+
+    def overall(self) -> str:
+        done = self._run_samples()
+        elapsed = time.monotonic() - self._start
+        left = max(self.total_samples - done, 0)
+        eta = left / (done / elapsed) if done > 0 and elapsed > 0 else float("nan")
+        return (f"step {min(self.k, self.n_steps)} of {self.n_steps}; "
+                f"{done:,}/{self.total_samples:,} samples; eta {_eta(eta)}")
+
+    def _step_info(self, s: dict) -> str:
+        sps = s["samples"] / s["wall"] if s["wall"] > 0 else 0.0
+        return (f"{s['samples']:,}/{s['total']:,} samples  {sps:,.0f}/s  reward/step "
+                f"{_num(s['reward'], '.3f')}  ep len {_num(s['length'], '.0f')}")
+
+    # -- events ----------------------------------------------------------------------
+    def handle(self, kind: str, info: dict) -> None:
+        key = (info.get("seed"), info.get("step"))
+        if kind == "plan":
+            if info["status"] == "run":
+                self.n_steps += 1
+                self.total_samples += int(info.get("samples") or 0) \
+                    if info.get("reason") != "reused" else 0
+            if not self.quiet:
+                why = info["reason"] + (f": {info['detail']}" if info.get("reason") in (
+                    "reused", "artifact missing", "artifact changed on disk") else "")
+                self.log(f"  plan  seed {info['seed']}  {info['step']:<28} {info['kind']:<9} "
+                         f"{info['status']} ({why})")
+        elif kind == "start":
+            self.k += 1
+            how = ("reusing " + info["reused"]) if info.get("reused") else (
+                "resuming" if info.get("resume") else info["reason"])
+            self.log(f"[bold]▶ {info['step']}[/] ({info['kind']}, seed {info['seed']}, {how})"
+                     f"  [dim]step {self.k} of {self.n_steps}[/]")
+            total = int(info.get("samples") or 0) if not info.get("reused") else 0
+            s = {"title": f"{info['step']} (seed {info['seed']})", "total": total,
+                 "samples": 0, "first": 0, "wall": 0.0, "reward": float("nan"),
+                 "length": float("nan"), "seen": False, "last_print": None, "task": None}
+            self.steps[key] = s
+            if self._progress is not None and total:
+                if self._overall is None:
+                    self._overall = self._progress.add_task("[bold]run", total=None, info="")
+                s["task"] = self._progress.add_task(s["title"], total=total,
+                                                    info=self._step_info(s))
+            self._refresh()
+        elif kind == "progress":
+            s = self.steps.get(key)
+            if s is None:
+                return
+            row = info["row"]
+            if not s["seen"]:
+                s["first"], s["seen"] = int(row["samples"]) - _first_batch(row), True
+            s["samples"] = int(row["samples"])
+            s["wall"] = float(row.get("wall_s", 0.0))
+            s["reward"] = row.get("charts/reward_per_step", s["reward"])
+            s["length"] = row.get("charts/episode_length", s["length"])
+            if self._progress is not None and s["task"] is not None:
+                self._progress.update(s["task"], completed=min(s["samples"], s["total"]),
+                                      info=self._step_info(s))
+                self._refresh()
+            elif not self.quiet and not self.live:
+                now = time.monotonic()
+                if s["last_print"] is None or now - s["last_print"] >= self.every_s:
+                    s["last_print"] = now
+                    self.log(f"  {s['title']}: {self._step_info(s)}; run: {self.overall()}")
+        elif kind == "finish":
+            s = self.steps.pop(key, None)
+            if s is not None:
+                self.done_samples += max(int(info.get("samples", 0)) - s["first"], 0) \
+                    if not info.get("reused_from") else 0
+                if self._progress is not None and s["task"] is not None:
+                    self._progress.remove_task(s["task"])
+            ev = info.get("evaluation") or {}
+            figs = ", ".join(f"{k} {v['avg_reward'] if isinstance(v, dict) else v:.3f}"
+                             for k, v in ev.items())
+            self.log(f"  ✓ {info['step']}  {info.get('samples', 0):,} samples, "
+                     f"{info.get('wall_time_s', 0):.0f} s" + (f"; avg reward {figs}" if figs else "")
+                     + (f"  [dim](reused from {info['reused_from']})[/]"
+                        if info.get("reused_from") else ""))
+            self._refresh()
+
+    def _refresh(self) -> None:
+        if self._progress is not None and self._overall is not None:
+            self._progress.update(self._overall, info=self.overall())
+
+
+def _first_batch(row: dict) -> int:
+    """Samples of the update that produced ``row`` (so a step's first row counts)."""
+    u = row.get("updates")
+    if isinstance(u, (int, float)) and u > 0:
+        return int(row["samples"] // u) if row["samples"] else 0
+    return 0
+
+
+def _eta(seconds: float) -> str:
+    if seconds != seconds:
+        return "-"
+    seconds = int(seconds)
+    if seconds >= 3600:
+        return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
+    if seconds >= 60:
+        return f"{seconds // 60} min {seconds % 60:02d} s"
+    return f"{seconds} s"

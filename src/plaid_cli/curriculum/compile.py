@@ -27,7 +27,7 @@ Every strategy ends with an ``eval`` step: its final policy on every task of the
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import PurePosixPath
 from typing import Any
@@ -281,14 +281,18 @@ def compile_curriculum(
     seed: int | None = None,
     validate_params: ValidateParams | None = None,
     validate_settings: ValidateSettings | None = None,
+    step_overrides: Mapping[str, list] | None = None,
+    setting_fields: Mapping[str, Any] | None = None,
 ) -> list[CompiledStep]:
     """The curriculum's steps, resolved, in topological order (parents first).
 
     ``seed`` defaults to the first of ``defaults.seeds``; run one compile per seed.
     ``validate_params`` checks each used task's terrain parameters and
     ``validate_settings`` each step's learner/distill settings (both raise ConfigError;
-    without them those checks are left to the runner). Raises ConfigError naming the file,
-    line, step and field.
+    without them those checks are left to the runner). ``step_overrides`` (from
+    :func:`.overrides.apply_overrides`) change single steps, after a strategy's expansion,
+    as if the file said so. Raises ConfigError naming the file, line, step and field (or
+    the command-line flag).
     """
     err = _Errors(cur)
     check_form(cur)
@@ -306,6 +310,8 @@ def compile_curriculum(
         items = expand_strategy(cur)
     else:
         items = [(s, _Site(s.id, ("steps", i), True)) for i, s in enumerate(cur.steps or [])]
+    if step_overrides:
+        items = _override_steps(items, cur, step_overrides, setting_fields, validate_settings)
 
     # ids are unique
     by_id: dict[str, _Resolved] = {}
@@ -373,6 +379,34 @@ def compile_curriculum(
                 trained.append(t)
         compiled[sid] = c
     return list(compiled.values())
+
+
+def _override_steps(items, cur: Curriculum, step_overrides, setting_fields,
+                    validate_settings) -> list:
+    from .overrides import override_step
+
+    ids = [s.id for s, _ in items]
+    for sid, ovs in step_overrides.items():
+        if sid not in ids:
+            raise ConfigError(f"{ovs[0].text}: unknown step {sid!r}{did_you_mean(sid, ids)}; "
+                              f"the steps are {', '.join(ids)}")
+    presets = presets_of(cur)
+    for ovs in step_overrides.values():
+        for o in ovs:
+            if o.key == "budget" and isinstance(o.value, str) and o.value not in presets \
+                    and o.value not in BUDGET_KINDS:
+                raise ConfigError(
+                    f"{o.text}: unknown budget {o.value!r}"
+                    f"{did_you_mean(o.value, [*presets, *BUDGET_KINDS])}; a budget is a "
+                    f"sample count, a preset ({', '.join(presets)}) or a kind (learn, "
+                    "transfer, distill)")
+    out = []
+    for step, site in items:
+        if step.id in step_overrides:
+            step = override_step(step, step_overrides[step.id], cur.defaults.learner,
+                                 setting_fields, validate_settings)
+        out.append((step, site))
+    return out
 
 
 def _policy_refs(step: Step) -> list[tuple[str, str]]:

@@ -28,7 +28,8 @@ from .compile import CompiledStep
 FORMAT_VERSION = 1
 """Bump when the meaning of a fingerprinted param changes, so old results rerun."""
 
-REASONS = ("missing", "settings changed", "parent changed", "incomplete", "blocked", "cached")
+REASONS = ("missing", "settings changed", "parent changed", "incomplete", "artifact missing",
+           "artifact changed on disk", "reused", "blocked", "cached")
 
 
 class Store(Protocol):
@@ -39,6 +40,11 @@ class Store(Protocol):
     plan can tell a settings change from a parent change."""
 
     def record(self, step_id: str) -> Mapping[str, Any] | None: ...
+
+    # Optional (looked up with getattr): ``verify(step_id)`` -> None if a finished step's
+    # artifact is intact, else "artifact missing" / "artifact changed on disk"; and
+    # ``find_reuse(fingerprint)`` -> where a finished step with that fingerprint can be
+    # reused from (e.g. "multitasker/0/learn-flat"), or None.
 
 
 class MemoryStore:
@@ -180,7 +186,13 @@ def plan(
     for step in compiled:
         fp = fingerprint_parts(step, fps, format_version, root)
         fps[step.id] = fp.value
-        status, reason, detail = _judge(step, fp, store.record(step.id), by_id)
+        status, reason, detail = _judge(step, fp, store.record(step.id), by_id,
+                                        getattr(store, "verify", None))
+        find_reuse = getattr(store, "find_reuse", None)
+        if status == "run" and find_reuse is not None:
+            origin = find_reuse(fp.value)
+            if origin:
+                status, reason, detail = "run", "reused", f"reused from {origin}"
         p = PlannedStep(step, fp.value, status, reason, detail, fp.params, dict(fp.parents))
         by_id[step.id] = p
         out.append(p)
@@ -188,7 +200,8 @@ def plan(
 
 
 def _judge(step: CompiledStep, fp: Fingerprint, rec: Mapping[str, Any] | None,
-           done: Mapping[str, PlannedStep]) -> tuple[str, str, str]:
+           done: Mapping[str, PlannedStep],
+           verify: Callable[[str], str | None] | None = None) -> tuple[str, str, str]:
     if fp.missing_inputs:
         return "blocked", "blocked", "input file not found: " + ", ".join(fp.missing_inputs)
     waiting = [p for p in step.parents if done[p].status == "blocked"]
@@ -201,6 +214,10 @@ def _judge(step: CompiledStep, fp: Fingerprint, rec: Mapping[str, Any] | None,
     if not finished and (same or rec.get("fingerprint") is None):
         return "run", "incomplete", "started but not finished; resumes"
     if finished and same:
+        problem = verify(step.id) if verify is not None else None
+        if problem:
+            return "run", problem, ("its artifact " + ("is gone" if problem == "artifact missing"
+                                    else "no longer matches the recorded sha256"))
         rerun = [p for p in step.parents if done[p].status == "run"]
         if rerun:
             # the parent's definition is unchanged but it will write a new artifact

@@ -1,197 +1,41 @@
 """Execute a compiled curriculum: plan, run what must run, record it, resume after a crash.
 
-Layout: ``<out>/<curriculum>/<seed>/`` holds one artifact per step (``<step>.pt``, or
-``<step>.json`` for an evaluation), the learn steps' metrics and checkpoints beside them,
-and ``index.json``: per step its kind, fingerprints, artifact and ``started`` /
-``finished`` times. A step is marked started before it runs and finished only after its
-artifact was renamed into place (artifacts are written atomically), so a Ctrl-C, a kill -9
-or a power cut leaves no half artifact and no false "finished"; running the same command
-again plans again, skips what is cached and resumes a learn step from its checkpoint.
+The run store (:mod:`.store`) keeps one directory per curriculum and seed; this module is
+the local scheduler over the step handlers of :mod:`.steps`. One loop serves both modes:
+``jobs == 1`` runs each step in this process, ``jobs > 1`` runs up to that many
+independent steps (the Parallel baseline, several seeds) in their own processes, which
+send their progress rows back on a queue; only this process writes the index.
 
-Independent steps (the Parallel baseline, several seeds) run concurrently with
-``jobs > 1`` in local processes; only this process writes the index.
+Each run directory is locked for the whole run (:meth:`RunStore.lock`). SIGINT and
+SIGTERM stop the run cleanly in both modes: every running step checkpoints (a worker is
+told once, with SIGTERM, and its own Ctrl-C is kept off it by its own process group), the
+finished steps are recorded, and the run exits 130 (INT) or 143 (TERM) saying to run the
+same command again, which resumes each step from its checkpoint.
 """
 
 from __future__ import annotations
 
-import json
 import os
+import queue as queue_mod
+import signal
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
 from ..curriculum import compile_curriculum, load_curriculum, plan
 from ..curriculum.plan import PlannedStep
 from ..errors import PlaidError
+from .steps import StepJob, run_step
+from .store import RunStore, find_finished
+
+__all__ = ["RunInterrupted", "SeedRun", "StepJob", "prepare", "run_curriculum", "run_step"]
 
 
-def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+class RunInterrupted(PlaidError):
+    """The run was stopped by SIGINT / SIGTERM after its running steps checkpointed."""
 
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-class RunStore:
-    """The index of one run directory (one curriculum, one seed)."""
-
-    def __init__(self, run_dir: Path):
-        self.dir = Path(run_dir)
-        self.index_path = self.dir / "index.json"
-        self.records: dict[str, dict[str, Any]] = {}
-        if self.index_path.exists():
-            try:
-                data = json.loads(self.index_path.read_text())
-                self.records = dict(data["steps"])
-            except (json.JSONDecodeError, KeyError, TypeError) as e:
-                raise PlaidError(
-                    f"{self.index_path} is not a plaid run index ({e}); move it away to "
-                    "start this run afresh"
-                ) from None
-        self.meta: dict[str, Any] = {}
-
-    def record(self, step_id: str) -> dict[str, Any] | None:
-        return self.records.get(step_id)
-
-    def artifact_path(self, step_id: str, kind: str) -> Path:
-        return self.dir / f"{step_id}{'.json' if kind == 'evaluate' else '.pt'}"
-
-    def _save(self) -> None:
-        _write_json_atomic(self.index_path, {"format": 1, **self.meta, "steps": self.records})
-
-    def started(self, p: PlannedStep) -> None:
-        self.records[p.step.id] = {
-            "kind": p.step.kind, "fingerprint": p.fingerprint,
-            "params_fingerprint": p.params_fingerprint,
-            "parent_fingerprints": dict(p.parent_fingerprints),
-            "parents": list(p.step.parents), "tasks": list(p.step.tasks),
-            "artifact": str(self.artifact_path(p.step.id, p.step.kind)),
-            "started": _now(),
-        }
-        self._save()
-
-    def finished(self, step_id: str, summary: dict[str, Any]) -> None:
-        rec = self.records[step_id]
-        rec.update(summary)
-        rec["finished"] = _now()
-        self._save()
-
-
-@dataclass
-class StepJob:
-    """Everything a step handler needs (picklable, for --jobs > 1)."""
-
-    step_id: str
-    kind: str
-    params: dict[str, Any]
-    refs: dict[str, str]  # reference key ("step:<id>" / "path:<p>") -> artifact file
-    artifact: str
-    resume: bool
-    curriculum: str
-    command: str
-    checkpoint_every_s: float
-    #: the curriculum's evaluation settings, for a learn step's own end-of-training figures
-    #: (the forgetting table compares against them); metadata, not fingerprinted
-    eval_episodes: int = 5
-    eval_seconds: float = 10.0
-
-
-def _ref(job: StepJob, ref: dict[str, str]) -> Path:
-    key = f"step:{ref['step']}" if "step" in ref else f"path:{ref['path']}"
-    return Path(job.refs[key])
-
-
-def _task(t: dict):
-    from ..sim.tasks import TaskSpec, get_task
-
-    return get_task(TaskSpec(**t))
-
-
-def run_step(job: StepJob) -> dict[str, Any]:
-    """Run one step; returns the summary recorded in the index."""
-    import torch
-
-    from ..policy import artifact
-    from ..sim.rewards import make_reward_config
-
-    torch.set_num_threads(1)
-    p, out = job.params, Path(job.artifact)
-    lineage = {"step": job.step_id, "curriculum": job.curriculum}
-    if job.kind in ("learn", "distill"):
-        from ..learn.train import TrainConfig, paths, train
-
-        cfg = TrainConfig(
-            out=out, tasks=[_task(t) for t in p.get("tasks", [])],
-            algo=p.get("learner", "ppo") if job.kind == "learn" else "distill",
-            samples=int(p["samples"]), seed=int(p["seed"]),
-            init=_ref(job, p["from"]) if job.kind == "learn" and p.get("from") else (
-                _ref(job, p["init"]) if job.kind == "distill" and p.get("init") else None),
-            settings=dict(p.get("settings") or {}),
-            features=tuple(p["features"]) if job.kind == "learn" and not p.get("from")
-            and p.get("features") else None,
-            reward=make_reward_config(p.get("reward", "paper")),
-            checkpoint_every_s=job.checkpoint_every_s, command=job.command, lineage=lineage,
-            eval_episodes=job.eval_episodes, eval_seconds=job.eval_seconds,
-        )
-        if job.kind == "distill":
-            cfg.experts = [(_task(e["task"]), _ref(job, e["policy"]))
-                           for e in p["experts"].values()]
-        ckpt = paths(out)["checkpoint"]
-        # a checkpoint left by this very step (same fingerprint) resumes; any other is stale
-        m = train(cfg, resume=job.resume and ckpt.exists(), force=not job.resume)
-        return {"sha256": m["sha256"], "samples": m["samples"], "wall_time_s": m["wall_time_s"],
-                "evaluation": m.get("evaluation", {})}
-    if job.kind == "inject":
-        from ..policy.inject import inject
-
-        src = _ref(job, p["from"])
-        pol, man = artifact.load_policy(src)
-        new = inject(pol, p["features"], init=p.get("init", "zero"), seed=int(p.get("seed", 0)))
-        m = artifact.save_policy(
-            out, new, tasks=man["tasks"], learner=man["learner"], settings=man["settings"],
-            samples=man["samples"], wall_time_s=man["wall_time_s"], command=job.command,
-            evaluation=man.get("evaluation", {}),
-            lineage={"parents": [man["sha256"]], "injected": list(p["features"]), **lineage},
-        )
-        return {"sha256": m["sha256"], "samples": 0, "wall_time_s": 0.0,
-                "evaluation": man.get("evaluation", {})}
-    if job.kind == "evaluate":
-        from ..evaluate import evaluate
-
-        t0 = time.monotonic()
-        results = []
-        for ref in p["policies"]:
-            path = _ref(job, ref)
-            pol, man = artifact.load_policy(path)
-            for t in p["tasks"]:
-                r = evaluate(pol, _task(t), episodes=int(p["episodes"]),
-                             seconds=float(p["seconds"]),
-                             reward=make_reward_config(p.get("reward", "paper")))
-                r.update(policy=ref.get("step") or ref.get("path"), sha256=man["sha256"])
-                results.append(r)
-        _write_json_atomic(out, {"step": job.step_id, "results": results})
-        return {"samples": 0, "wall_time_s": round(time.monotonic() - t0, 2),
-                "evaluation": {f"{r['policy']}@{r['task']}": r["avg_reward"] for r in results}}
-    raise PlaidError(f"step {job.step_id}: unknown kind {job.kind!r}")
-
-
-def _interrupted(path: Path, step_id: str) -> PlaidError:
-    from ..learn.train import Interrupted
-
-    return Interrupted(
-        f"interrupted in step {step_id!r}; its checkpoint (if it trains) and every finished "
-        f"step are kept. Run `plaid run {path}` again to continue where it stopped."
-    )
+    exit_code = 130
 
 
 @dataclass
@@ -201,29 +45,257 @@ class SeedRun:
     planned: list[PlannedStep]
 
 
-def prepare(path: Path, out_root: Path, seeds: list[int] | None, root: Path) -> tuple[Any, list[SeedRun]]:
-    """Load, compile and plan a curriculum for each seed."""
+def _settings_hooks():
     from ..learn.base import make_settings
-    from ..learn.distill import DistillSettings
-    from ..learn.ppo import PPOSettings
-    from ..learn.ptd import PTDSettings
-    from ..sim import terrain
+    from ..learn.train import learners
 
-    classes = {"ppo": PPOSettings, "ptd": PTDSettings, "distill": DistillSettings}
+    classes = {name: cls for name, (_, cls) in learners().items()}
 
     def validate_settings(which: str, values: dict) -> None:
         if which in classes:
             make_settings(classes[which], values, which)
 
+    fields = {name: set(cls.model_fields) for name, cls in classes.items()}
+    return validate_settings, fields
+
+
+class _Reuse:
+    """``find_reuse(fingerprint)`` for a run store: a finished step of another run under
+    the same runs root (one cache across curricula)."""
+
+    def __init__(self, root: Path, own: Path):
+        self.root, self.own = root, own
+        self.found: dict[str, tuple[RunStore, str]] = {}
+
+    def __call__(self, fingerprint: str) -> str | None:
+        hit = find_finished(self.root, fingerprint, exclude=self.own)
+        if hit is None:
+            return None
+        self.found[fingerprint] = hit
+        store, sid = hit
+        try:
+            rel = store.dir.resolve().relative_to(self.root.resolve())
+        except ValueError:
+            rel = store.dir
+        return f"{rel.as_posix()}/{sid}"
+
+
+def prepare(path: Path, out_root: Path, seeds: list[int] | None, root: Path,
+            overrides: list | None = None, reuse: bool = True,
+            lock_command: str | None = None) -> tuple[Any, list[SeedRun]]:
+    """Load, override, compile and plan a curriculum for each seed. With ``lock_command``
+    each seed's run directory is locked (before its index is read) for that command."""
+    from ..curriculum.overrides import apply_overrides
+    from ..sim import terrain
+
+    validate_settings, fields = _settings_hooks()
     cur = load_curriculum(path)
-    runs = []
-    for seed in seeds if seeds is not None else list(cur.defaults.seeds):
-        compiled = compile_curriculum(cur, seed=seed, validate_params=terrain.make_params,
-                                      validate_settings=validate_settings)
-        store = RunStore(out_root / cur.name / str(seed))
-        store.meta = {"curriculum": cur.name, "file": str(path), "seed": seed}
-        runs.append(SeedRun(seed, store, plan(compiled, store, root=root)))
+    cur, step_overrides = apply_overrides(cur, list(overrides or []), fields,
+                                          validate_settings)
+    runs: list[SeedRun] = []
+    stores: list[RunStore] = []
+    try:
+        for seed in seeds if seeds is not None else list(cur.defaults.seeds):
+            compiled = compile_curriculum(cur, seed=seed, validate_params=terrain.make_params,
+                                          validate_settings=validate_settings,
+                                          step_overrides=step_overrides, setting_fields=fields)
+            d = out_root / cur.name / str(seed)
+            store = RunStore(d, lock_command=lock_command)
+            stores.append(store)
+            store.meta = {**store.meta, "curriculum": cur.name, "file": str(path), "seed": seed,
+                          "overrides": [o.text for o in overrides or []]}
+            if reuse:
+                store.find_reuse = _Reuse(out_root, d)
+            runs.append(SeedRun(seed, store, plan(compiled, store, root=root)))
+    except BaseException:
+        for st in stores:
+            st.unlock()
+        raise
     return cur, runs
+
+
+# ----------------------------------------------------------------------------------------
+# executors: where a step runs
+# ----------------------------------------------------------------------------------------
+Key = tuple[int, str]  # (seed, step id)
+
+
+class _Inline:
+    """Runs each step in this process when asked for the next event."""
+
+    inline = True
+
+    def __init__(self, emit: Callable[[str, dict], None]):
+        self.emit = emit
+        self.todo: list[tuple[Key, StepJob]] = []
+        self.current: Key | None = None
+
+    def submit(self, key: Key, job: StepJob) -> None:
+        self.todo.append((key, job))
+
+    def next_event(self) -> tuple[str, Key, Any]:
+        key, job = self.todo.pop(0)
+        self.current = key
+
+        def on_update(row: dict) -> None:
+            self.emit("progress", {"seed": key[0], "step": key[1], "row": row})
+
+        try:
+            return "done", key, run_step(job, on_update)
+        except KeyboardInterrupt as exc:  # between a step's checkpoints (inject, evaluate)
+            return "interrupted", key, exc
+        except PlaidError as exc:
+            if getattr(exc, "exit_code", 2) in (130, 143):  # the trainer saved a checkpoint
+                return "interrupted", key, exc
+            return "error", key, exc
+        finally:
+            self.current = None
+
+    def stop(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _die_with_parent() -> None:
+    """Linux: get SIGTERM (and so checkpoint) if the runner dies, even by kill -9."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - not Linux: the parent check in on_update remains
+        pass
+
+
+def _worker(key: Key, job: StepJob, q, parent: int) -> None:
+    """A step in its own process: progress rows and the result go back on ``q``."""
+    from ..learn.train import raise_terminated
+
+    os.setpgrp()  # a terminal's Ctrl-C reaches the runner only; it stops us once, by TERM
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, raise_terminated)
+    _die_with_parent()
+    last = [0.0]
+
+    def on_update(row: dict) -> None:
+        if os.getppid() != parent:  # the runner is gone: stop, with a checkpoint
+            raise KeyboardInterrupt
+        now = time.monotonic()
+        if now - last[0] >= 0.25:
+            last[0] = now
+            q.put(("progress", key, row))
+
+    try:
+        q.put(("done", key, run_step(job, on_update)))
+    except KeyboardInterrupt:
+        q.put(("interrupted", key, "stopped"))
+    except PlaidError as exc:
+        kind = "interrupted" if getattr(exc, "exit_code", 2) in (130, 143) else "error"
+        q.put((kind, key, (str(exc), exc.exit_code)))
+    except BaseException as exc:  # noqa: BLE001 - reported by the runner as a bug
+        q.put(("error", key, (f"internal error in step {key[1]!r}: {type(exc).__name__}: "
+                              f"{exc}; this is a bug in plaid (PLAID_DEBUG=1 plaid run ... "
+                              "for a traceback in sequential mode)", 70)))
+
+
+class _Processes:
+    """Runs each step in a spawned process of its own."""
+
+    inline = False
+
+    def __init__(self):
+        import multiprocessing as mp
+
+        self.ctx = mp.get_context("spawn")
+        self.q = self.ctx.Queue()
+        self.procs: dict[Key, Any] = {}
+        self.stopped: set[Key] = set()
+
+    def submit(self, key: Key, job: StepJob) -> None:
+        p = self.ctx.Process(target=_worker, args=(key, job, self.q, os.getpid()),
+                             name=f"plaid-{key[1]}-{key[0]}", daemon=False)
+        p.start()
+        self.procs[key] = p
+
+    def _finish(self, ev: tuple) -> tuple:
+        kind, key, payload = ev
+        if kind != "progress":
+            p = self.procs.pop(key, None)
+            if p is not None:
+                p.join()
+            if kind == "error" and isinstance(payload, tuple):
+                exc = PlaidError(payload[0])
+                exc.exit_code = payload[1]
+                payload = exc
+        return kind, key, payload
+
+    def next_event(self) -> tuple[str, Key, Any]:
+        while True:
+            try:
+                return self._finish(self.q.get(timeout=0.5))
+            except queue_mod.Empty:
+                pass
+            for key, p in list(self.procs.items()):
+                if p.exitcode is not None:
+                    try:  # its last message may have arrived just now
+                        return self._finish(self.q.get_nowait())
+                    except queue_mod.Empty:
+                        pass
+                    self.procs.pop(key)
+                    if key in self.stopped:
+                        return "interrupted", key, "stopped"
+                    return "error", key, PlaidError(
+                        f"step {key[1]!r} (seed {key[0]}): its process ended with exit code "
+                        f"{p.exitcode} before reporting; run again to resume it")
+
+    def stop(self) -> None:
+        for key, p in self.procs.items():
+            if key not in self.stopped and p.pid is not None:
+                self.stopped.add(key)
+                try:
+                    os.kill(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+
+    def close(self) -> None:
+        self.stop()
+        for p in self.procs.values():
+            p.join(timeout=60)
+        self.q.close()
+
+
+# ----------------------------------------------------------------------------------------
+# the scheduler
+# ----------------------------------------------------------------------------------------
+def _job_for(cur, path: Path, root: Path, r: SeedRun, p: PlannedStep, checkpoint_every_s,
+             command: str) -> StepJob:
+    refs = {}
+    for parent in p.step.parents:
+        refs[f"step:{parent}"] = str(r.store.artifact_file(parent))
+    for inp in p.step.inputs:
+        refs[f"path:{inp}"] = str(root / inp)
+    rec = r.store.record(p.step.id)
+    resume = bool(rec and not rec.get("finished") and rec.get("fingerprint") == p.fingerprint)
+    job = StepJob(
+        step_id=p.step.id, kind=p.step.kind, params=dict(p.step.params), refs=refs,
+        artifact=str(r.store.artifact_path(p.step.id, p.step.kind)), resume=resume,
+        curriculum=cur.name, command=f"{command} (step {p.step.id}, seed {r.seed})",
+        checkpoint_every_s=checkpoint_every_s,
+        eval_episodes=cur.defaults.eval.episodes, eval_seconds=cur.defaults.eval.seconds,
+        seed=r.seed,
+    )
+    reuse = getattr(r.store, "find_reuse", None)
+    if p.reason == "reused" and reuse is not None and p.fingerprint in reuse.found:
+        store, sid = reuse.found[p.fingerprint]
+        job.reuse_from = str(store.artifact_file(sid))
+        job.reuse_label = p.detail.removeprefix("reused from ")
+        job.extra["origin_record"] = dict(store.record(sid) or {})
+    return job
+
+
+def _samples(p: PlannedStep) -> int:
+    return int(p.step.params.get("samples") or 0) if p.step.kind in ("learn", "distill") else 0
 
 
 def run_curriculum(
@@ -234,85 +306,119 @@ def run_curriculum(
     root: str | Path = ".",
     checkpoint_every_s: float = 60.0,
     on_event: Callable[[str, dict], None] | None = None,
+    overrides: list | None = None,
+    reuse: bool = True,
+    command: str | None = None,
 ) -> list[SeedRun]:
-    """Run every step that must run, for every seed; returns the (final) plans."""
+    """Run every step that must run, for every seed; returns the (final) plans.
+
+    Events for ``on_event(kind, info)``: ``plan`` (one per step), ``start``, ``progress``
+    (a trainer's metrics row), ``finish``. Raises :class:`RunInterrupted` (exit 130 / 143)
+    after SIGINT / SIGTERM, RunLocked if another run holds a run directory.
+    """
     path, out_root, root = Path(path), Path(out_root), Path(root)
-    cur, runs = prepare(path, out_root, seeds, root)
+    command = command or f"plaid run {path}"
     emit = on_event or (lambda kind, info: None)
+    cur, runs = prepare(path, out_root, seeds, root, overrides, reuse, lock_command=command)
+    try:
+        return _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command)
+    finally:
+        for r in runs:
+            r.store.unlock()
+
+
+def _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command):
     blocked = [(r.seed, p) for r in runs for p in r.planned if p.status == "blocked"]
     if blocked:
         seed, p = blocked[0]
         raise PlaidError(
             f"{p.step.where}: step {p.step.id!r} (seed {seed}) cannot run: {p.detail or p.reason}"
         )
-    pending: dict[tuple[int, str], tuple[SeedRun, PlannedStep]] = {
+    for r in runs:
+        r.store.backfill_hashes()
+    pending: dict[Key, tuple[SeedRun, PlannedStep]] = {
         (r.seed, p.step.id): (r, p) for r in runs for p in r.planned if p.runs
     }
     for r in runs:
         for p in r.planned:
             emit("plan", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
-                          "status": p.status, "reason": p.reason})
+                          "status": p.status, "reason": p.reason, "detail": p.detail,
+                          "samples": _samples(p)})
 
-    def job_for(r: SeedRun, p: PlannedStep) -> StepJob:
-        refs = {}
-        for parent in p.step.parents:
-            refs[f"step:{parent}"] = r.store.record(parent)["artifact"]
-        for inp in p.step.inputs:
-            refs[f"path:{inp}"] = str(root / inp)
-        rec = r.store.record(p.step.id)
-        resume = bool(rec and not rec.get("finished") and rec.get("fingerprint") == p.fingerprint)
-        return StepJob(
-            step_id=p.step.id, kind=p.step.kind, params=dict(p.step.params), refs=refs,
-            artifact=str(r.store.artifact_path(p.step.id, p.step.kind)), resume=resume,
-            curriculum=cur.name,
-            command=f"plaid run {path} (step {p.step.id}, seed {r.seed})",
-            checkpoint_every_s=checkpoint_every_s,
-            eval_episodes=cur.defaults.eval.episodes, eval_seconds=cur.defaults.eval.seconds,
-        )
-
-    def ready(key) -> bool:
+    def ready(key: Key) -> bool:
         r, p = pending[key]
         return all((r.seed, parent) not in pending for parent in p.step.parents)
 
-    if jobs <= 1:
+    ex = _Inline(emit) if jobs <= 1 else _Processes()
+    state = {"signal": None}
+
+    def on_signal(signum, frame):
+        if state["signal"] is None:
+            state["signal"] = signum
+        if ex.inline:
+            if ex.current is not None:  # stop the step in this process (it checkpoints)
+                raise KeyboardInterrupt
+        else:
+            ex.stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    running: set[Key] = set()
+    stopped: list[Key] = []
+    failure: PlaidError | None = None
+    try:
         while pending:
-            key = next(k for k in pending if ready(k))
-            r, p = pending[key]
-            job = job_for(r, p)
-            emit("start", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
-                           "reason": p.reason, "resume": job.resume})
-            r.store.started(p)
-            try:
-                summary = run_step(job)
-            except KeyboardInterrupt:  # between a step's checkpoints (inject, evaluate)
-                raise _interrupted(path, p.step.id) from None
-            except PlaidError as exc:
-                if getattr(exc, "exit_code", 2) == 130:  # the trainer saved a checkpoint
-                    raise _interrupted(path, p.step.id) from None
-                raise
-            r.store.finished(p.step.id, summary)
-            del pending[key]
-            emit("finish", {"seed": r.seed, "step": p.step.id, **summary})
-        return runs
-
-    import multiprocessing as mp
-
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-        running = {}
-        while pending or running:
-            for key in [k for k in pending if ready(k) and k not in running]:
-                if len(running) >= jobs:
-                    break
-                r, p = pending[key]
-                job = job_for(r, p)
-                emit("start", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
-                               "reason": p.reason, "resume": job.resume})
-                r.store.started(p)
-                running[key] = pool.submit(run_step, job)
-            done, _ = wait(list(running.values()), return_when=FIRST_COMPLETED)
-            for key in [k for k, f in running.items() if f in done]:
-                summary = running.pop(key).result()
+            if state["signal"] is None and failure is None:
+                for key in [k for k in pending if ready(k) and k not in running]:
+                    if len(running) >= max(jobs, 1):
+                        break
+                    r, p = pending[key]
+                    job = _job_for(cur, path, root, r, p, checkpoint_every_s, command)
+                    emit("start", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
+                                   "reason": p.reason, "resume": job.resume,
+                                   "samples": _samples(p), "reused": job.reuse_label})
+                    r.store.started(p)
+                    running.add(key)
+                    ex.submit(key, job)
+            if not running:
+                break
+            kind, key, payload = ex.next_event()
+            if kind == "progress":
+                emit("progress", {"seed": key[0], "step": key[1], "row": payload})
+                continue
+            running.discard(key)
+            if kind == "done":
                 r, p = pending.pop(key)
-                r.store.finished(p.step.id, summary)
-                emit("finish", {"seed": r.seed, "step": p.step.id, **summary})
+                r.store.finished(p.step.id, payload)
+                emit("finish", {"seed": r.seed, "step": p.step.id, **payload})
+            elif kind == "interrupted":
+                stopped.append(key)
+                if state["signal"] is None:
+                    # a trainer stopped by a signal this process did not see (SIGTERM in a
+                    # step, sequential mode): the same clean stop
+                    code = getattr(payload, "exit_code", 130)
+                    state["signal"] = signal.SIGTERM if code == 143 else signal.SIGINT
+                    ex.stop()
+            else:
+                if failure is None:
+                    failure = payload
+                    ex.stop()  # the others checkpoint; a rerun resumes them
+                else:
+                    stopped.append(key)
+    finally:
+        ex.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    if failure is not None:
+        raise failure
+    if state["signal"] is not None:
+        sig = state["signal"]
+        exc = RunInterrupted(
+            f"interrupted by {signal.Signals(sig).name}"
+            + (f" in step{'s' if len(stopped) > 1 else ''} "
+               + ", ".join(f"{s!r} (seed {seed})" for seed, s in stopped) if stopped else "")
+            + "; running steps saved checkpoints and every finished step is kept. "
+            f"Run `{command}` again to continue where it stopped."
+        )
+        exc.exit_code = 143 if sig == signal.SIGTERM else 130
+        raise exc
     return runs

@@ -1,5 +1,6 @@
 """Contract tests of the simulator over every terrain: model, determinism, observations,
-stability, torque limits, falls, terrain features, reward terms and bad input."""
+stability, torque limits, falls, terrain features, reward terms, residual actions and bad
+input."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 
 import plaid_cli.sim  # noqa: F401  (registers env ids)
 from plaid_cli.errors import ConfigError, SimulationError
-from plaid_cli.sim import biped, observations as obs_mod, terrain as terrain_mod
+from plaid_cli.sim import actions, biped, observations as obs_mod, terrain as terrain_mod
 from plaid_cli.sim.rewards import PRESETS, RewardConfig
 from plaid_cli.sim.tasks import BUILTIN_TASKS, env_id
 from plaid_cli.sim.vec import VecBiped
@@ -239,3 +240,146 @@ def test_bad_input_gets_clear_errors():
         env.step(bad)
     with pytest.raises(ConfigError, match="feature group"):
         gym.make(env_id("flat"), features=("character", "lidar"))
+
+
+# ------------------------------------------------------------------ residual actions
+def residual_env(task="flat", features=("character",), **kw):
+    return gym.make(env_id(task), features=features, action_mode="residual", **kw)
+
+
+def test_residual_env_spaces_and_bounds():
+    env = residual_env("slopes", features=("character", "terrain"))
+    box = env.action_space
+    assert box.shape == (11,) and box.dtype == np.float32
+    assert (box.low == -1).all() and (box.high == 1).all()
+    assert env.observation_space.shape == (obs_mod.OBS_DIM,)
+    env.action_space.seed(0)
+    obs, _ = env.reset(seed=3)
+    ctrl = env.unwrapped._vec._ctrl
+    episodes = 0
+    for _ in range(120):
+        # beyond the box on purpose: targets are clipped to the joint limits, not refused
+        a = 1.5 * env.action_space.sample()
+        obs, r, term, trunc, _ = env.step(a)
+        assert env.observation_space.contains(obs) and 0 <= r <= 1
+        assert (ctrl[0] >= biped.JOINT_LOW).all() and (ctrl[0] <= biped.JOINT_HIGH).all()
+        if term or trunc:
+            episodes += 1
+            obs, _ = env.reset()
+    assert episodes > 0  # random offsets of up to 1.5 half ranges make it fall
+
+
+def test_residual_env_is_deterministic_per_seed_and_differs_from_absolute():
+    def run(seed, mode="residual"):
+        env = gym.make(env_id("steps"), features=("character",), action_mode=mode)
+        rng = np.random.default_rng(5)
+        o, _ = env.reset(seed=seed)
+        trace = [o]
+        for _ in range(20):
+            a = rng.uniform(-0.2, 0.2, 11)
+            if mode == "absolute":
+                a = actions.JOINT_MID + actions.JOINT_HALF * a
+            trace.append(env.step(a)[0])
+        return np.stack(trace)
+
+    a, b, c = run(4), run(4), run(5)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    # the same numbers as absolute normalised targets (no prior): another trajectory
+    assert not np.array_equal(a, run(4, "absolute"))
+
+
+@pytest.mark.parametrize("features", [("character",), ("character", "terrain")])
+def test_residual_env_passes_the_gymnasium_env_checker(features):
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(residual_env("gaps", features=features).unwrapped, skip_render_check=True)
+
+
+def _zero_net_policy(features):
+    import torch
+
+    from plaid_cli.policy.networks import ActorCritic, NetworkSpec
+
+    torch.manual_seed(0)
+    ac = ActorCritic(NetworkSpec(features=features))
+    with torch.no_grad():
+        ac.actor.out.weight.zero_()
+        ac.actor.out.bias.zero_()
+    return ac
+
+
+def test_residual_zero_action_applies_exactly_the_targets_of_a_zero_network_policy():
+    ac = _zero_net_policy(("character",))
+    env = residual_env("flat")
+    env.reset(seed=2)
+    u = env.unwrapped
+    seen = []
+    for _ in range(90):  # several episodes: the clip alone falls within about a second
+        expected = np.clip(ac.act(u._obs[None])[0], biped.JOINT_LOW, biped.JOINT_HIGH)
+        _, _, term, trunc, _ = env.step(np.zeros(11, dtype=np.float32))
+        assert np.array_equal(u._vec._ctrl[0], expected)
+        seen.append(expected)
+        if term or trunc:
+            env.reset()
+    seen = np.array(seen)
+    # the targets follow the clip's phase (not a constant pose, not the joints' mid range)
+    assert np.ptp(seen, axis=0).max() > 0.5
+    assert not np.allclose(seen, actions.JOINT_MID)
+
+
+def test_residual_action_is_what_the_actor_network_adds_to_the_prior():
+    import torch
+
+    torch.manual_seed(1)
+    from plaid_cli.policy.networks import ActorCritic, NetworkSpec
+
+    ac = ActorCritic(NetworkSpec(features=("character", "terrain")))
+    with torch.no_grad():
+        ac.actor.out.weight.mul_(100.0)  # undo the small init: offsets of a few hundredths
+    env = residual_env("incline", features=("character", "terrain"))
+    env.reset(seed=0)
+    u = env.unwrapped
+    for _ in range(30):
+        o = torch.as_tensor(u._obs[None])
+        with torch.no_grad():
+            net = ac.actor(*ac._inputs(o))[0].numpy()
+        assert np.abs(net).max() > 0.01  # not the zero-action case again
+        expected = np.clip(ac.act(u._obs[None])[0], biped.JOINT_LOW, biped.JOINT_HIGH)
+        _, _, term, trunc, _ = env.step(net)
+        assert np.array_equal(u._vec._ctrl[0], expected)
+        if term or trunc:
+            env.reset()
+
+
+def test_residual_scale_multiplies_the_offset():
+    a = np.random.default_rng(0).uniform(-1, 1, (10, 11)).astype(np.float32)
+
+    def targets(scale, action):
+        env = residual_env("flat", residual_scale=scale)
+        env.reset(seed=1)
+        out = []
+        for x in action:
+            env.step(x)
+            out.append(env.unwrapped._vec._ctrl[0].copy())
+        return np.array(out)
+
+    assert np.array_equal(targets(0.5, a), targets(1.0, a * 0.5))
+    assert not np.array_equal(targets(0.5, a), targets(1.0, a))
+
+
+def test_residual_env_bad_input_gets_clear_errors():
+    with pytest.raises(ConfigError, match="action_mode must be 'absolute'.*'residual'.*'delta'"):
+        gym.make(env_id("flat"), action_mode="delta")
+    for bad in (0, -1.0, float("nan"), float("inf"), "0.5", True):
+        with pytest.raises(ConfigError, match="residual_scale must be a positive number"):
+            residual_env(residual_scale=bad)
+    with pytest.raises(ConfigError, match="residual_scale applies to action_mode='residual'"):
+        gym.make(env_id("flat"), residual_scale=0.5)
+    env = residual_env().unwrapped
+    env.reset(seed=0)
+    with pytest.raises(SimulationError, match=r"shape \(3,\).*\(11,\).*residual"):
+        env.step(np.zeros(3))
+    bad = np.zeros(11)
+    bad[4] = np.nan
+    with pytest.raises(SimulationError, match="NaN"):
+        env.step(bad)

@@ -15,7 +15,8 @@ columns. Every network reads the *full* observation of the env and selects its o
 groups, so a blind expert and a sighted student read one observation in distillation.
 
 ``action_prior = "reference"`` (default) adds the reference clip's pose at the observed
-phase to the mean (a feed-forward term; the network learns the feedback). It is not in the
+phase to the mean (a feed-forward term; the network learns the feedback), computed by
+``sim.actions.reference_prior``, which the Gymnasium env's residual actions share. It is not in the
 paper, whose policies output PD targets directly ("none"); it shortens learning to walk
 from hours to minutes on a CPU, and is recorded in every artifact's network spec.
 """
@@ -31,11 +32,9 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 from torch.nn import functional as F
 
-from ..sim import biped, observations as obs_mod
+from ..sim import actions as sim_actions, biped, observations as obs_mod
 
 ACT_DIM = len(biped.JOINTS)
-_PHASE_SIN = obs_mod.GROUP_NAMES["character"].index("phase.sin")
-_PHASE_COS = obs_mod.GROUP_NAMES["character"].index("phase.cos")
 
 
 class NetworkSpec(BaseModel):
@@ -155,16 +154,12 @@ class ActorCritic(nn.Module):
         self.actor = Trunk(ACT_DIM, spec)
         self.critic = Trunk(1, spec)
         self.log_std = nn.Parameter(torch.full((ACT_DIM,), math.log(spec.init_std)))
-        mid = (biped.JOINT_LOW + biped.JOINT_HIGH) / 2
-        half = (biped.JOINT_HIGH - biped.JOINT_LOW) / 2
-        self.register_buffer("action_mid", torch.as_tensor(mid, dtype=torch.float32))
-        self.register_buffer("action_half", torch.as_tensor(half, dtype=torch.float32))
+        mid = torch.as_tensor(sim_actions.JOINT_MID, dtype=torch.float32)
+        self.register_buffer("action_mid", mid)
+        self.register_buffer(
+            "action_half", torch.as_tensor(sim_actions.JOINT_HALF, dtype=torch.float32))
         if spec.action_prior == "reference":
-            from ..sim.reference import reference_character, walk_clip
-
-            joints = reference_character(walk_clip()).tables["joints"]
-            prior = (joints - mid) / half
-            self.register_buffer("prior", torch.as_tensor(prior, dtype=torch.float32))
+            self.register_buffer("prior", torch.as_tensor(sim_actions.prior_table()))
         else:
             self.prior = None
         # small last layers: the initial mean is the prior, the initial value near 0
@@ -186,12 +181,7 @@ class ActorCritic(nn.Module):
     def _prior(self, obs: torch.Tensor) -> torch.Tensor | float:
         if self.prior is None:
             return 0.0
-        phase = torch.atan2(obs[..., _PHASE_SIN], obs[..., _PHASE_COS]) / (2 * math.pi)
-        g = self.prior.shape[0]
-        u = torch.remainder(phase, 1.0) * g
-        i0 = torch.floor(u).long() % g
-        w = (u - torch.floor(u)).unsqueeze(-1)
-        return (1 - w) * self.prior[i0] + w * self.prior[(i0 + 1) % g]
+        return sim_actions.reference_prior(self.prior, obs)
 
     def update_norm(self, obs: torch.Tensor) -> None:
         """Fold observations (…, OBS_DIM) into the running input statistics."""
@@ -214,7 +204,7 @@ class ActorCritic(nn.Module):
 
     def to_env(self, a: torch.Tensor) -> torch.Tensor:
         """Normalised actions -> PD target angles (rad)."""
-        return self.action_mid + self.action_half * a
+        return sim_actions.to_targets(a, self.action_mid, self.action_half)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:

@@ -5,16 +5,33 @@ env's semantics (see ``vec.py``). Any Gymnasium-compatible library can train on 
 
     import gymnasium as gym, plaid_cli.sim  # registers the ids
     env = gym.make("plaid/Biped2D-Gaps-v0", features=("character", "terrain"))
+
+Two action modes:
+
+- ``action_mode="absolute"`` (default): the action is one PD target angle (rad) per joint,
+  in ``[JOINT_LOW, JOINT_HIGH]``.
+- ``action_mode="residual"``: the action ``a`` (one number per joint, space [-1, 1]) is an
+  offset from the reference clip's pose at the current phase, in units of each joint's
+  half range: the PD target is ``mid + half * (prior(phase) + residual_scale * a)``,
+  clipped to the joint limits, where ``prior`` is the clip's pose in the same normalised
+  units (``sim.actions``). It is plaid's own ``action_prior: reference``: with
+  ``residual_scale = 1`` a residual action is exactly what the actor network of an
+  ``ActorCritic`` adds to that prior, and the PD targets are the same bit for bit. A zero
+  action tracks the clip (which alone falls within about a second: the learner supplies
+  the balance). Actions outside [-1, 1] are not refused; their targets are clipped to the
+  joint limits, as in absolute mode.
 """
 
 from __future__ import annotations
 
+import numbers
 from typing import Any, Sequence
 
 import gymnasium as gym
 import numpy as np
 
-from . import biped, observations as obs_mod
+from ..errors import ConfigError, SimulationError
+from . import actions, biped, observations as obs_mod
 from .rewards import RewardConfig, make_reward_config
 from .tasks import BUILTIN_TASKS, TaskSpec, env_id, get_task
 from .vec import VecBiped
@@ -30,7 +47,13 @@ class BipedEnv(gym.Env):
         features: observation groups, ("character",) blind or ("character", "terrain").
         max_steps: time limit in control steps (30 per second); default 256 (training).
         render_mode: "rgb_array" for ``render()`` frames (a headless 2D side view).
+        action_mode: "absolute" (PD target angles, rad) or "residual" (normalised offsets
+            from the reference pose at the current phase; see the module docstring).
+        residual_scale: residual mode: half ranges per unit of action (default 1, plaid's
+            own policy units; smaller values give finer control and less reach).
     """
+
+    ACTION_MODES = ("absolute", "residual")
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(biped.CONTROL_HZ)}
 
@@ -42,7 +65,27 @@ class BipedEnv(gym.Env):
         features: Sequence[str] = ("character", "terrain"),
         max_steps: int = 256,
         render_mode: str | None = None,
+        action_mode: str = "absolute",
+        residual_scale: float = 1.0,
     ):
+        if action_mode not in self.ACTION_MODES:
+            raise ConfigError(
+                f"action_mode must be 'absolute' (PD target angles) or 'residual' (offsets "
+                f"from the reference pose), got {action_mode!r}"
+            )
+        if not (isinstance(residual_scale, numbers.Real) and not isinstance(residual_scale, bool)
+                and 0 < residual_scale < np.inf):
+            raise ConfigError(
+                f"residual_scale must be a positive number of joint half ranges per unit of "
+                f"action, got {residual_scale!r}"
+            )
+        if action_mode == "absolute" and residual_scale != 1.0:
+            raise ConfigError(
+                "residual_scale applies to action_mode='residual' only; "
+                "pass action_mode='residual' with it"
+            )
+        self.action_mode = action_mode
+        self.residual_scale = float(residual_scale)
         spec = get_task(task, terrain_params)
         cfg = reward if isinstance(reward, RewardConfig) else make_reward_config(reward)
         self._vec = VecBiped(1, spec, reward=cfg, max_steps=max_steps, autoreset=False)
@@ -54,23 +97,47 @@ class BipedEnv(gym.Env):
             obs_mod.HIGH[self._index].astype(np.float32),
             dtype=np.float32,
         )
-        self.action_space = gym.spaces.Box(
-            biped.JOINT_LOW.astype(np.float32), biped.JOINT_HIGH.astype(np.float32),
-            dtype=np.float32,
-        )
+        if action_mode == "residual":
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (len(biped.JOINTS),), np.float32)
+        else:
+            self.action_space = gym.spaces.Box(
+                biped.JOINT_LOW.astype(np.float32), biped.JOINT_HIGH.astype(np.float32),
+                dtype=np.float32,
+            )
         self.render_mode = render_mode
         self._renderer = None
+        #: the full observation (every group) the next action answers; residual targets
+        #: read its phase, as a policy with the reference prior does
+        self._obs = self._vec.observe()[0]
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
             self._vec.seed(0, seed)
         obs = self._vec.reset_all()
+        self._obs = obs[0]
         return obs[0, self._index], {}
 
+    def _residual_targets(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        n = len(biped.JOINTS)
+        if a.shape not in ((n,), (1, n)):
+            raise SimulationError(
+                f"action has shape {a.shape}; expected ({n},): one offset per joint "
+                f"{list(biped.JOINTS)} from the reference pose, in half ranges (residual mode)"
+            )
+        if not np.isfinite(a).all():
+            raise SimulationError(f"action contains NaN or inf: {a.reshape(-1).tolist()}")
+        return actions.residual_targets(self._obs[None], a.reshape(1, n), self.residual_scale)
+
     def step(self, action):
-        r = self._vec.step(np.asarray(action, dtype=np.float64).reshape(1, -1)
-                           if np.ndim(action) == 1 else action)
+        if self.action_mode == "residual":
+            targets = self._residual_targets(action)
+        else:
+            targets = (np.asarray(action, dtype=np.float64).reshape(1, -1)
+                       if np.ndim(action) == 1 else action)
+        r = self._vec.step(targets)
+        self._obs = r.obs[0]
         info = {
             "reward_terms": {k: float(v[0]) for k, v in r.terms.items()},
             "fall": bool(r.fall[0]),

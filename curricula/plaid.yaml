@@ -7,8 +7,8 @@ description: >-
 defaults:
   learner: ppo
   reward: paper
-  budget: paper        # 20M samples from scratch, 5M per transfer, 2M per distillation
-  seeds: [0, 1, 2, 3, 4]   # the paper reports 5 seeds, mean +- std
+  budget: hour         # ~1 h on 2 cores: 600k from scratch, 600k per transfer, 250k per distillation
+  seeds: [0]           # the paper reports 5 seeds: --seed 0 1 2 3 4 (and --budget paper for its scale)
   eval: {episodes: 10, seconds: 20}
 strategy: plaid
 order: [flat, incline, steps, slopes, gaps]   # the paper's task order (section 6)

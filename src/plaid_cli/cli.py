@@ -79,7 +79,8 @@ def env_list(
         caption=(
             f"every task: observation = character {first['observation']['character']} + "
             f"terrain {first['observation']['terrain']} floats; action = "
-            f"{first['action']['shape'][0]} PD target angles (rad)"
+            f"{first['action']['shape'][0]} PD target angles (rad), or with "
+            "action_mode='residual' offsets in [-1, 1] half ranges from the reference pose"
         ),
         show_lines=True,
     )
@@ -94,6 +95,10 @@ def env_list(
 
 ResumeOpt = Annotated[bool, typer.Option(help="Continue an interrupted run from its checkpoint.")]
 ForceOpt = Annotated[bool, typer.Option(help="Discard an interrupted run's checkpoint.")]
+TensorBoardOpt = Annotated[Optional[Path], typer.Option(
+    "--tensorboard", metavar="DIR",
+    help="Also write TensorBoard events (the metrics' names) to DIR/<run>; needs "
+         'pip install "plaid-cli[tensorboard]".')]
 
 
 def _run_training(cfg, resume: bool, force: bool, title: str) -> None:
@@ -139,6 +144,7 @@ def train(
     force: ForceOpt = False,
     checkpoint_every: Annotated[float, typer.Option(help="Seconds between checkpoints.", min=1)] = 60.0,
     eval_episodes: Annotated[int, typer.Option(help="Evaluation episodes at the end (0: none).", min=0)] = 5,
+    tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Train a policy by RL (PPO or PTD) on one or more tasks."""
     from .learn.train import TrainConfig, command_line, parse_set
@@ -151,7 +157,7 @@ def train(
         out=output, tasks=task_list, algo=algo, samples=samples, seed=seed, init=init,
         settings=parse_set(set_), features=tuple(_csv(features)) if features else None,
         reward=make_reward_config(reward), checkpoint_every_s=checkpoint_every,
-        eval_episodes=eval_episodes, command=command_line(),
+        eval_episodes=eval_episodes, command=command_line(), tensorboard=tensorboard,
     )
     _run_training(cfg, resume, force, f"{algo} on {','.join(task_list)}")
 
@@ -304,6 +310,7 @@ def distill(
     resume: ResumeOpt = False,
     force: ForceOpt = False,
     eval_episodes: Annotated[int, typer.Option(help="Evaluation episodes per task (0: none).", min=0)] = 5,
+    tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Multi-task DAgger distillation of task experts into one student policy."""
     from .learn.train import TrainConfig, command_line, parse_set
@@ -312,7 +319,7 @@ def distill(
     cfg = TrainConfig(
         out=output, tasks=[t for t, _ in exp], algo="distill", samples=samples, seed=seed,
         init=init, settings=parse_set(set_), experts=exp, eval_episodes=eval_episodes,
-        command=command_line(),
+        command=command_line(), tensorboard=tensorboard,
     )
     _run_training(cfg, resume, force, f"distill {','.join(t for t, _ in exp)}")
 
@@ -428,17 +435,26 @@ def run(
     no_reuse: NoReuseOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No plan lines or progress; "
                                         "one line per step started and finished.")] = False,
+    tensorboard: Annotated[Optional[Path], typer.Option(
+        "--tensorboard", metavar="DIR",
+        help="Also write TensorBoard events of each step that trains to "
+             "DIR/<curriculum>/<seed>/<step> (default: the file's defaults.tensorboard).")
+    ] = None,
 ) -> None:
     """Run a curriculum: cached steps are skipped, interrupted ones resume."""
     import time as _time
 
+    from .curriculum import load_curriculum
+    from .learn import tblog
     from .learn.train import command_line
     from .runner.execute import run_curriculum
     from .ui import RunProgress
 
     t0 = _time.monotonic()
     overrides = _overrides(budget, set_)
-    with RunProgress(err, log=out, quiet=quiet) as progress:
+    if tensorboard is None:
+        tensorboard = load_curriculum(curriculum).defaults.tensorboard
+    with tblog.exported(tensorboard), RunProgress(err, log=out, quiet=quiet) as progress:
         runs = run_curriculum(curriculum, runs_dir, seeds=seed, jobs=jobs,
                               checkpoint_every_s=checkpoint_every, on_event=progress.handle,
                               overrides=overrides, reuse=not no_reuse,
@@ -568,7 +584,9 @@ def main() -> None:
     try:
         app(args=_expand_nargs(sys.argv[1:], "--experts"))
     except PlaidError as exc:
-        err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        from rich.markup import escape  # a message's own brackets are text, not markup
+
+        err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)
     except Exception as exc:
         if os.environ.get("PLAID_DEBUG"):

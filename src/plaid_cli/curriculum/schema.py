@@ -146,6 +146,13 @@ class Defaults(Strict):
     budget: Budget = "quick"
     seeds: Annotated[list[int], Field(min_length=1), AfterValidator(_unique)] = [0]
     eval: EvalSettings = Field(default_factory=EvalSettings)
+    tensorboard: Annotated[str, Field(min_length=1)] | None = Field(
+        None,
+        description="write TensorBoard events of every learn and distill step under this "
+        "folder (relative to the working directory), one run per step: "
+        "DIR/<curriculum>/<seed>/<step>; `plaid run --tensorboard DIR` overrides it. Not "
+        "part of any fingerprint",
+    )
 
 
 class BudgetPreset(Strict):

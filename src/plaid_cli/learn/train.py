@@ -7,7 +7,8 @@ Files next to the output ``OUT.pt``:
   removed once ``OUT.pt`` is in place. ``--resume`` continues from it with nothing lost
   but the episodes in flight (they restart).
 - ``OUT.metrics.jsonl`` and ``OUT.metrics.csv`` — one row per update (``charts/...``,
-  ``losses/...``), appended on resume; TensorBoard events too when it is installed.
+  ``losses/...``), appended on resume; TensorBoard events of the same rows too when asked
+  for (``tensorboard``: ``DIR/<run>``, see ``tblog.py``).
 
 With several tasks the envs are split across them (the paper's MultiTasker baseline);
 ``init`` (``--from``) fine-tunes an existing policy (the transfer step of PLAID).
@@ -33,6 +34,7 @@ from ..policy.networks import ActorCritic, NetworkSpec
 from ..sim.rewards import RewardConfig
 from ..sim.tasks import TaskSpec, get_task
 from ..sim.vec import VecBiped
+from . import tblog
 from .base import EpisodeStats, make_settings
 
 
@@ -78,6 +80,9 @@ class TrainConfig:
     lineage: dict[str, Any] = field(default_factory=dict)
     #: distillation (algo "distill"): (task, expert file); init is the student's start
     experts: list[tuple[str | TaskSpec, Path]] = field(default_factory=list)
+    #: a folder for TensorBoard events (one run under it, ``tblog.run_name``); None: none,
+    #: unless the environment variable ``PLAID_TENSORBOARD`` names one (``plaid run``)
+    tensorboard: Path | None = None
 
 
 def paths(out: Path) -> dict[str, Path]:
@@ -86,14 +91,14 @@ def paths(out: Path) -> dict[str, Path]:
         "checkpoint": out.with_name(stem + ".ckpt.pt"),
         "jsonl": out.with_name(stem + ".metrics.jsonl"),
         "csv": out.with_name(stem + ".metrics.csv"),
-        "tb": out.with_name(stem + ".tb"),
     }
 
 
 class MetricsLog:
-    """Append-only JSONL + CSV (+ TensorBoard if installed) of the per-update metrics."""
+    """Append-only JSONL + CSV (+ TensorBoard events when given ``tb``) of the per-update
+    metrics."""
 
-    def __init__(self, files: dict[str, Path]):
+    def __init__(self, files: dict[str, Path], tb: tblog.EventLog | None = None):
         self.jsonl = open(files["jsonl"], "a", buffering=1)
         self.csv_path = files["csv"]
         self._csv_keys: list[str] | None = None
@@ -101,12 +106,7 @@ class MetricsLog:
             with open(self.csv_path) as f:
                 self._csv_keys = next(csv.reader(f), None)
         self.csv = open(self.csv_path, "a", newline="", buffering=1)
-        try:  # optional
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.tb = SummaryWriter(str(files["tb"]))
-        except Exception:
-            self.tb = None
+        self.tb = tb
 
     def write(self, row: dict[str, float]) -> None:
         self.jsonl.write(json.dumps(row) + "\n")
@@ -116,9 +116,7 @@ class MetricsLog:
             csv.writer(self.csv).writerow(self._csv_keys)
         csv.writer(self.csv).writerow([row.get(k, "") for k in self._csv_keys])
         if self.tb is not None:
-            for k, v in row.items():
-                if isinstance(v, (int, float)) and k != "samples":
-                    self.tb.add_scalar(k, v, row["samples"])
+            self.tb.write(row)
 
     def close(self) -> None:
         self.jsonl.close()
@@ -236,6 +234,9 @@ def train(
         for key in ("jsonl", "csv"):
             files[key].unlink(missing_ok=True)
     cfg.out.parent.mkdir(parents=True, exist_ok=True)
+    tb_root = tblog.root_dir(cfg.tensorboard)
+    if tb_root is not None:
+        tblog.require()  # before any work: says how to install it
 
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
@@ -277,7 +278,11 @@ def train(
         }
         artifact.save_checkpoint(ckpt, policy, extra, **manifest_fields())
 
-    log = MetricsLog(files)
+    tb = None
+    if tb_root is not None:
+        tb = tblog.EventLog(tb_root / tblog.run_name(cfg.out, cfg.lineage, cfg.seed),
+                            resume_at=learner.samples if resume else None)
+    log = MetricsLog(files, tb)
     last_ckpt = time.monotonic()
     t_start = time.monotonic() - elapsed
     try:

@@ -15,10 +15,12 @@ Per learner the JSON has: ``result`` ("walks" or "not reached"), ``wall_s`` and
 ``samples`` (at the first success; null if not reached), ``evaluation`` (avg_reward,
 speed, falls, joint_error, ... at success or at the end), ``evaluations`` (every check),
 the training totals, and ``curve``: (samples, wall_s, reward_per_step) of the training
-episodes, subsampled to at most 100 points. Usage:
+episodes, subsampled to at most 100 points. ``--set ALGO.KEY=VALUE`` changes one
+learner setting (a YAML/JSON value; e.g. ``--set ptd.batch_size=256``) for an experiment;
+the settings in use are in each result's ``settings``. Usage:
 
     python benchmarks/time_to_walk.py [--algos ppo ptd] [--seed 0] [--budget 900]
-        [--eval-every 30]
+        [--eval-every 30] [--set ptd.KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import mujoco  # noqa: E402
 import torch  # noqa: E402
+import yaml  # noqa: E402
 
 from common import train_until  # noqa: E402  (benchmarks/common.py)
 from plaid_cli.evaluate import WalkCriterion  # noqa: E402
@@ -43,10 +46,12 @@ FEATURES = ("character",)
 EVAL = {"episodes": 10, "seconds": 20.0}
 
 
-def time_to_walk(algo: str, seed: int, budget: float, eval_every: float) -> dict:
+def time_to_walk(algo: str, seed: int, budget: float, eval_every: float,
+                 settings: dict | None = None) -> dict:
     torch.manual_seed(seed)
     policy = ActorCritic(NetworkSpec(features=FEATURES))
-    r = train_until(policy, TASK, algo, seed, budget, eval_every, WalkCriterion().holds, EVAL)
+    r = train_until(policy, TASK, algo, seed, budget, eval_every, WalkCriterion().holds, EVAL,
+                    settings=settings)
     r["result"] = "walks" if r["result"] == "reached" else r["result"]
     return r
 
@@ -59,7 +64,16 @@ def main() -> None:
                     help="training seconds per learner (evaluations excluded)")
     ap.add_argument("--eval-every", type=float, default=30.0,
                     help="training seconds between evaluations")
+    ap.add_argument("--set", dest="overrides", action="append", default=[],
+                    metavar="ALGO.KEY=VALUE", help="a learner setting, e.g. ptd.batch_size=256")
     args = ap.parse_args()
+    overrides: dict[str, dict] = {}
+    for item in args.overrides:
+        key, sep, value = item.partition("=")
+        algo, dot, name = key.partition(".")
+        if not (sep and dot and name):
+            ap.error(f"--set wants ALGO.KEY=VALUE, got {item!r}")
+        overrides.setdefault(algo, {})[name] = yaml.safe_load(value)
     out = {
         "benchmark": "time_to_walk",
         "machine": {
@@ -79,7 +93,8 @@ def main() -> None:
         "results": {},
     }
     for algo in args.algos:
-        out["results"][algo] = time_to_walk(algo, args.seed, args.budget, args.eval_every)
+        out["results"][algo] = time_to_walk(algo, args.seed, args.budget, args.eval_every,
+                                            overrides.get(algo))
     print(json.dumps(out, indent=2))
 
 

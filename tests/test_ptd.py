@@ -16,12 +16,14 @@ from plaid_cli.policy.networks import ActorCritic, NetworkSpec
 from plaid_cli.sim.vec import StepResult, VecBiped
 
 SPEC = NetworkSpec(hidden=(32, 16))
+LINEAR = NetworkSpec(hidden=(32, 16), action_prior="none")  # mean = the actor's output
 
 
-def make(num_envs: int = 2, seed: int = 0, max_steps: int = 256, **settings) -> PTD:
+def make(num_envs: int = 2, seed: int = 0, max_steps: int = 256, spec: NetworkSpec = SPEC,
+         **settings) -> PTD:
     torch.manual_seed(seed)
     env = VecBiped(num_envs, "flat", max_steps=max_steps, seed=seed)
-    return PTD(ActorCritic(SPEC), env, PTDSettings(num_envs=num_envs, **settings), seed=seed)
+    return PTD(ActorCritic(spec), env, PTDSettings(num_envs=num_envs, **settings), seed=seed)
 
 
 def params(learner: PTD) -> list[torch.Tensor]:
@@ -40,17 +42,117 @@ def fill(learner: PTD, n: int, seed: int = 1) -> None:
     )
 
 
-def zero_critic(learner: PTD, value: float = 0.0) -> None:
-    """Make the critic and its target output the constant ``value`` everywhere."""
+def zero_critic(learner: PTD, value: float = 0.0, target: float | None = None) -> None:
+    """Make the critic output the constant ``value`` everywhere, its target ``target``
+    (default: the same)."""
     with torch.no_grad():
-        for net in (learner.policy.critic, learner.target_critic):
+        for net, c in ((learner.policy.critic, value),
+                       (learner.target_critic, value if target is None else target)):
             net.out.weight.zero_()
-            net.out.bias.fill_(value)
+            net.out.bias.fill_(c)
+
+
+def zero_actor(learner: PTD) -> None:
+    """Make the actor output 0 everywhere (with ``LINEAR``, the mean is then 0): the first
+    step then moves only the output layer, and the output bias by a hand-computable amount."""
+    with torch.no_grad():
+        learner.policy.actor.out.weight.zero_()
+        learner.policy.actor.out.bias.zero_()
+
+
+# ---------------------------------------------------------------- defaults
+def test_defaults_are_the_original_codes():
+    s = PTDSettings()
+    assert s.optimizer == "adam"
+    assert (s.actor_lr, s.critic_lr, s.weight_decay) == (1e-4, 1e-3, 1e-5)
+    assert s.actor_rows == "positive"  # every δ > 0 row, explored or not
+    assert s.noise_std == pytest.approx(0.3)  # 0.15 x range in normalised units (x 2)
+    assert s.noise_truncation == 3.0
+    assert (s.buffer_size, s.gamma, s.target_update) == (20_000, 0.95, 500)
+    assert s.scale == pytest.approx(0.05)  # rewards x (1 - γ)
+    assert (s.epsilon_start, s.epsilon_end, s.epsilon_anneal_samples) == (0.2, 0.1, 100_000)
+    # replayed as the code: batch_size / samples_per_update = 32 / 8, each sample ~4 times
+    assert s.batch_size / s.samples_per_update == 4
+
+
+# ---------------------------------------------------------------- one update, by hand
+# Four rows, one per (explored, δ sign) pair, γ = 0.9 (reward scale 0.1), V = 1, V' = 2:
+#   δ = 0.1 r + 0.9 * 2 (1 - done) - 1   -> rows 0, 2 (r = 1): 0.1 + 1.8 - 1 = 0.9 > 0
+#                                        -> rows 1, 3 (r = 3, terminal): 0.3 - 1 = -0.7
+# The stored actions are v_i = 0.1, 0.2, 0.4, 0.8 on every joint, so the sum of the
+# trained rows' targets names the rows. With a zero actor (mean 0) the MSE's gradient on
+# the output bias is -(2 / (n d)) sum_i v_i over the n trained rows, d joints.
+HAND_REW = [1.0, 3.0, 1.0, 3.0]
+HAND_DONE = [0.0, 1.0, 0.0, 1.0]
+HAND_EXPL = [True, True, False, False]
+HAND_V = [0.1, 0.2, 0.4, 0.8]
+
+
+def hand_case(**settings) -> tuple[PTD, torch.Tensor]:
+    ptd = make(spec=LINEAR, gamma=0.9, **settings)
+    zero_critic(ptd, value=1.0, target=2.0)
+    zero_actor(ptd)
+    n, d = 4, ptd.env.act_dim
+    base = torch.as_tensor(ptd.env.observe())[:1]
+    obs = base + 0.05 * torch.arange(n, dtype=torch.float32)[:, None]
+    act = torch.tensor(HAND_V)[:, None].repeat(1, d)
+    ptd.buffer.add(obs=obs, act=act, rew=torch.tensor(HAND_REW), next_obs=obs + 0.01,
+                   done=torch.tensor(HAND_DONE), explored=torch.tensor(HAND_EXPL))
+    return ptd, obs
+
+
+@pytest.mark.parametrize("rows, trained", [("positive", [0, 2]), ("explored_positive", [0])])
+def test_one_sgd_update_by_hand(rows, trained):
+    lr_a, lr_c = 0.1, 0.05
+    ptd, obs = hand_case(optimizer="sgd", momentum=0.0, weight_decay=0.0, actor_lr=lr_a,
+                         critic_lr=lr_c, actor_rows=rows)
+    d = ptd.env.act_dim
+    out = ptd.update(torch.arange(4))
+    delta = torch.tensor([0.9, -0.7, 0.9, -0.7])
+    # critic: loss ½ mean δ² = ½ (0.81 + 0.49) / 2; the output bias moves by lr mean(δ)
+    assert out["critic"] == pytest.approx(0.5 * 0.65, rel=1e-5)
+    assert out["value"] == pytest.approx(1.0)
+    bias = float(ptd.policy.critic.out.bias.detach())
+    assert bias == pytest.approx(1.0 + lr_c * float(delta.mean()), abs=1e-6)
+    # counters: explored rows 0, 1; explored with δ > 0: row 0; trained: `trained`
+    assert (out["explored"], out["positive"]) == (2.0, 1.0)
+    assert out["actor_samples"] == len(trained) and out["batch"] == 4
+    # actor: the output bias after one step is lr * 2 / (n d) * sum of the trained targets
+    n, vsum = len(trained), sum(HAND_V[i] for i in trained)
+    expected = lr_a * 2.0 / (n * d) * vsum
+    assert torch.allclose(ptd.policy.actor.out.bias, torch.full((d,), expected), atol=1e-7)
+    assert out["actor"] == pytest.approx(sum(HAND_V[i] ** 2 for i in trained) / n, rel=1e-5)
+    # the target critic is untouched by an update (copied every target_update only)
+    assert float(ptd.target_critic.out.bias.detach()) == 2.0
+
+
+def test_td_target_uses_the_target_critic_and_the_reward_scale_by_hand():
+    ptd, obs = hand_case()
+    y = ptd.td_target(torch.tensor([1.0, 1.0, 20.0, 0.0]), obs, torch.tensor(HAND_DONE))
+    # 0.1 r + 0.9 V'(s') (1 - done), V' = 2 (the online critic's 1 plays no part)
+    assert torch.allclose(y, torch.tensor([1.9, 0.1, 2.0 + 1.8, 0.0]), atol=1e-6)
+    ptd2, obs2 = hand_case(reward_scale=1.0)
+    y2 = ptd2.td_target(torch.tensor([1.0, 1.0, 20.0, 0.0]), obs2, torch.tensor(HAND_DONE))
+    assert torch.allclose(y2, torch.tensor([2.8, 1.0, 21.8, 0.0]), atol=1e-5)
+
+
+def test_first_adam_update_moves_each_trained_output_by_the_learning_rate():
+    """Adam (the default): its first step is lr x sign(gradient) on every parameter, so the
+    actor's output bias rises by actor_lr (all targets > 0: the mean moves up toward
+    them) and the critic's by critic_lr (mean δ = 0.1 > 0: V moves up toward y)."""
+    ptd, _ = hand_case(weight_decay=0.0)
+    s = ptd.settings
+    ptd.update(torch.arange(4))
+    b = ptd.policy.actor.out.bias
+    assert torch.allclose(b, torch.full_like(b, s.actor_lr), rtol=1e-4)
+    bias = float(ptd.policy.critic.out.bias.detach())
+    assert bias == pytest.approx(1.0 + s.critic_lr, rel=1e-6)
 
 
 # ---------------------------------------------------------------- actor: positive TD
 def test_actor_moves_toward_positive_delta_explored_actions_only():
-    ptd = make(actor_lr=0.05, critic_lr=1e-9, momentum=0.0, weight_decay=0.0)
+    ptd = make(actor_lr=0.05, critic_lr=1e-9, optimizer="sgd", momentum=0.0, weight_decay=0.0,
+               actor_rows="explored_positive")
     zero_critic(ptd)  # V = V' = 0, so δ = r * scale: the sign of δ is the sign of r
     n = 8
     g = torch.Generator().manual_seed(3)
@@ -77,23 +179,29 @@ def test_actor_moves_toward_positive_delta_explored_actions_only():
     assert (d1[neg] >= d0[neg]).all()  # not toward the δ < 0 ones
 
 
-def test_negative_delta_and_unexplored_samples_carry_no_actor_gradient():
-    """Changing the actions of δ <= 0 rows or non-explored rows changes nothing."""
+@pytest.mark.parametrize("rows", ["positive", "explored_positive"])
+def test_rows_outside_actor_rows_carry_no_actor_gradient(rows):
+    """Changing the actions of δ <= 0 rows (and, with ``explored_positive``, of
+    non-explored rows) changes nothing; with ``positive`` the non-explored δ > 0 rows do
+    train the actor."""
     results = []
     for junk in (0.0, 0.9):
-        ptd = make(actor_lr=0.05)
+        ptd = make(actor_lr=0.05, actor_rows=rows)
         zero_critic(ptd)
-        n = 6
+        n = 8
         base = torch.as_tensor(ptd.env.observe())[:1]
         obs = base.repeat(n, 1) + torch.linspace(0, 0.5, n)[:, None]
         act = torch.zeros((n, ptd.env.act_dim))
         act[:2] = 0.4  # explored, δ > 0: the only informative rows
-        act[2:] = junk  # rows 2-3 δ < 0 explored; rows 4-5 δ > 0 but not explored
-        rew = torch.tensor([1.0, 1, -1, -1, 1, 1])
-        expl = torch.tensor([True, True, True, True, False, False])
+        act[2:4] = junk  # rows 2-3 δ < 0 explored
+        act[4:6] = junk if rows == "explored_positive" else 0.2  # δ > 0, not explored
+        act[6:] = junk  # rows 6-7: δ < 0, not explored
+        rew = torch.tensor([1.0, 1, -1, -1, 1, 1, -1, -1])
+        expl = torch.tensor([True, True, True, True, False, False, False, False])
         ptd.buffer.add(obs=obs, act=act, rew=rew, next_obs=obs, done=torch.zeros(n),
                        explored=expl)
-        ptd.update(torch.arange(n))
+        out = ptd.update(torch.arange(n))
+        assert out["actor_samples"] == (2 if rows == "explored_positive" else 4)
         results.append(torch.cat([p.flatten() for p in ptd.policy.actor.parameters()]))
     assert torch.equal(results[0], results[1])
     # the informative rows did move the actor (so the comparison above is not vacuous)
@@ -137,7 +245,7 @@ def test_td_target_scales_rewards_and_bootstraps_from_the_target_critic():
 
 
 def test_critic_step_regresses_toward_the_target_and_reports_delta():
-    ptd = make(critic_lr=0.05, momentum=0.0)
+    ptd = make(critic_lr=0.05, optimizer="sgd", momentum=0.0)
     zero_critic(ptd, value=1.0)  # V = V' = 1
     obs = torch.as_tensor(ptd.env.observe())
     rew, done = torch.tensor([1.0, -1.0]), torch.tensor([1.0, 1.0])
@@ -195,7 +303,7 @@ def test_explore_is_epsilon_greedy_with_truncated_noise():
         mean = always.policy.mean(obs)
     assert explored.all()
     dev = (a - mean).abs()
-    assert dev.max() <= 0.5 * 0.2 + 1e-6  # truncated at 0.5 σ, σ = 0.2
+    assert dev.max() <= 0.5 * 0.3 + 1e-6  # truncated at 0.5 σ, σ = 0.3 (the code's)
     assert dev.mean() > 0.01
     never = make(num_envs=4, epsilon_start=0.0, epsilon_end=0.0)
     a, explored = never.explore(obs)
@@ -205,6 +313,24 @@ def test_explore_is_epsilon_greedy_with_truncated_noise():
     half = make(num_envs=4)  # ε = 0.2
     _, explored = half.explore(obs.repeat(10, 1))
     assert 0.15 < explored.float().mean() < 0.25
+
+
+def test_exploration_noise_is_the_codes_and_settable():
+    """σ = 0.3 normalised = 0.15 x the joint range (a_env = mid + half * a), truncated at 3 σ;
+    noise_std None uses the policy's own std (0.2 = 0.1 x range, the paper's)."""
+    ptd = make(num_envs=4, spec=LINEAR, epsilon_start=1.0, epsilon_end=1.0)
+    zero_actor(ptd)  # mean 0: no clamping at ±1 within 3 σ = 0.9
+    obs = torch.as_tensor(ptd.env.observe()).repeat(500, 1)
+    a, _ = ptd.explore(obs)
+    assert a.abs().max() <= 0.9 + 1e-6
+    assert float(a.std()) == pytest.approx(0.3 * 0.9866, rel=0.03)  # 3σ-truncated normal
+    half = ptd.policy.action_half
+    rad = (ptd.policy.to_env(a) - ptd.policy.to_env(torch.zeros_like(a))) / half / 2
+    assert float(rad.std()) == pytest.approx(0.15 * 0.9866, rel=0.03)  # in range units
+    own = make(num_envs=4, spec=LINEAR, epsilon_start=1.0, epsilon_end=1.0, noise_std=None)
+    zero_actor(own)
+    a, _ = own.explore(obs)
+    assert float(a.std()) == pytest.approx(0.2 * 0.9866, rel=0.03)
 
 
 # ---------------------------------------------------------------- replay and cadence

@@ -2,22 +2,28 @@
 
 Reads top to bottom like the paper's method section (``plaid-paper.tex``, "we use the PTD
 update proposed by vanHasselt2012") with the original code's numbers (FACTS.md, "Learner
-(PTD / CACLA actor-critic)"):
+(PTD / CACLA actor-critic)"); every default is the original code's unless said:
 
 - *collection*: every env of the batched biped acts each step; with probability ε per env
-  per step the action is exploratory, the mean plus Gaussian noise of the policy's fixed,
-  state-independent std (normalised units; truncated at ``noise_truncation`` σ as the
-  code), otherwise the mean itself. ε anneals linearly 0.2 -> 0.1.
+  per step the action is exploratory, the mean plus Gaussian noise of a fixed,
+  state-independent std (``noise_std`` = 0.3 normalised units = 0.15 x the joint range,
+  the code; the paper's 0.1 x range is 0.2; truncated at ``noise_truncation`` = 3 σ),
+  otherwise the mean itself. ε anneals linearly 0.2 -> 0.1 (paper).
 - *replay*: transitions (obs, action, reward, next obs, terminal flag, exploratory flag)
-  go into a preallocated ring buffer (20,000 as the code). A time-limit truncation is
-  not terminal: its next obs is the episode's final observation, and the critic
-  bootstraps through it.
-- *updates*: one minibatch of 32 per 8 new samples (code), drawn uniformly from the
-  buffer. Critic: TD(0) regression toward ``y = r * reward_scale + γ V'(s') (1 - done)``
-  with a target critic ``V'`` copied every 500 updates (code). Actor: with
-  ``δ = y - V(s)``, regress the mean toward the *explored* action on the samples with
-  δ > 0 (advantage = 1[δ > 0], the paper's PTD); samples with δ <= 0 and non-exploratory
-  samples (action = mean: nothing to learn) give no actor gradient, as in CACLA.
+  go into a preallocated ring buffer (20,000). A time-limit truncation is not terminal:
+  its next obs is the episode's final observation, and the critic bootstraps through it.
+- *updates*: one minibatch of ``batch_size`` per ``samples_per_update`` new samples,
+  drawn uniformly from the buffer (code: 32 per 8, so each sample is replayed 4 times on
+  average). They run in a block after each ``steps_per_iterate`` collection steps, on
+  ``update_threads`` threads (collection and updates each use both cores). Optimiser Adam
+  (code; the paper's SGD with momentum is ``optimizer: sgd``), actor lr 1e-4, critic lr
+  1e-3, L2 1e-5. Critic: TD(0) regression toward ``y = r * reward_scale + γ V'(s')
+  (1 - done)`` (reward scale 1 - γ) with a target critic ``V'`` copied every 500 updates.
+  Actor: with ``δ = y - V(s)``, regress the mean toward the stored action on the samples
+  with δ > 0 (advantage = 1[δ > 0], the paper's PTD). ``actor_rows: positive`` (code)
+  uses every δ > 0 row (a non-explored row's action is the mean it was collected with);
+  ``explored_positive`` only the explored ones (CACLA's "nothing to learn from the
+  mean").
 """
 
 from __future__ import annotations
@@ -36,9 +42,11 @@ from .base import Learner, LearnerSettings, torch_threads
 
 
 class PTDSettings(LearnerSettings):
-    """PTD hyperparameters; defaults are the paper's / original code's (FACTS.md)."""
+    """PTD hyperparameters; defaults are the original code's (FACTS.md) unless said."""
 
-    steps_per_iterate: int = Field(32, ge=1, description="env steps (of all envs) per iterate")
+    steps_per_iterate: int = Field(
+        32, ge=1, description="env steps (of all envs) collected before a block of updates"
+    )
     buffer_size: int = Field(20_000, ge=1, description="replay capacity, samples (code)")
     batch_size: int = Field(32, ge=1, description="samples per minibatch update (code)")
     samples_per_update: int = Field(8, ge=1, description="new samples per update (code)")
@@ -50,9 +58,14 @@ class PTDSettings(LearnerSettings):
     critic_lr: float = Field(1e-3, gt=0, description="critic learning rate (code)")
     weight_decay: float = Field(1e-5, ge=0, description="L2 weight decay (code)")
     optimizer: Literal["sgd", "adam"] = Field(
-        "sgd", description="sgd with momentum (paper) or adam (original code)"
+        "adam", description="adam (original code) or sgd with momentum (paper)"
     )
-    momentum: float = Field(0.9, ge=0, lt=1, description="SGD momentum (paper)")
+    momentum: float = Field(0.9, ge=0, lt=1, description="SGD momentum (paper; sgd only)")
+    actor_rows: Literal["positive", "explored_positive"] = Field(
+        "positive",
+        description="rows the actor regresses on: every δ > 0 row (code) or only the "
+        "explored δ > 0 rows (CACLA's rule)",
+    )
     reward_scale: float | None = Field(
         None, gt=0, description="reward multiplier; None = 1 - gamma (code)"
     )
@@ -60,6 +73,11 @@ class PTDSettings(LearnerSettings):
     epsilon_end: float = Field(0.1, ge=0, le=1, description="final exploration rate")
     epsilon_anneal_samples: int = Field(
         100_000, ge=1, description="samples (env transitions) over which ε anneals"
+    )
+    noise_std: float | None = Field(
+        0.3, gt=0,
+        description="exploration std, normalised action units (0.3 = 0.15 x range, code; "
+        "0.2 = 0.1 x range, paper); None = the policy's std",
     )
     noise_truncation: float | None = Field(
         3.0, gt=0, description="truncate exploration noise at this many σ; None = off"
@@ -178,11 +196,18 @@ class PTD(Learner):
         s: PTDSettings = self.settings
         return self.env.num_envs / s.samples_per_update
 
+    def noise_std(self) -> torch.Tensor:
+        """The exploration std per action dimension (normalised units)."""
+        s: PTDSettings = self.settings
+        if s.noise_std is None:
+            return self.policy.std().detach()
+        return torch.full((self.env.act_dim,), s.noise_std)
+
     # ------------------------------------------------------------ collection
     @torch.no_grad()
     def explore(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Normalised actions for obs (N, OBS_DIM) and which rows explored (ε-greedy around
-        the mean, truncated Gaussian noise of the fixed std); clamped to [-1, 1], the joint
+        the mean, truncated Gaussian noise of ``noise_std``); clamped to [-1, 1], the joint
         range the env clips to, so the stored action is the applied one."""
         s: PTDSettings = self.settings
         g = self.generator
@@ -194,7 +219,7 @@ class PTD(Learner):
             while bad.any():
                 noise[bad] = torch.randn(int(bad.sum()), generator=g)
                 bad = noise.abs() > s.noise_truncation
-        a = torch.where(explored.unsqueeze(-1), mean + self.policy.std() * noise, mean)
+        a = torch.where(explored.unsqueeze(-1), mean + self.noise_std() * noise, mean)
         return a.clamp_(-1.0, 1.0), explored
 
     @staticmethod
@@ -208,15 +233,19 @@ class PTD(Learner):
 
     # ------------------------------------------------------------ iterate
     def iterate(self) -> dict[str, float]:
+        """Collect ``steps_per_iterate`` steps of every env (1 torch thread; MuJoCo has the
+        cores), then run the updates those samples pay for (``credit //
+        samples_per_update``, counted once the buffer holds ``learning_starts``) in one
+        block on ``update_threads`` threads."""
         s: PTDSettings = self.settings
         env, pol = self.env, self.policy
         T, N = s.steps_per_iterate, env.num_envs
         t0 = time.perf_counter()
         obs_seen = torch.zeros((T, N, env.obs_dim))
-        acc = {"critic": 0.0, "actor": 0.0, "explored": 0.0, "positive": 0.0, "value": 0.0}
+        acc = {"critic": 0.0, "actor": 0.0, "explored": 0.0, "positive": 0.0, "value": 0.0,
+               "actor_samples": 0.0, "batch": 0.0}
         n_upd = n_actor = 0
         rew_sum = expl_sum = 0.0
-        t_update = 0.0
         eps0 = self.epsilon()
         obs = self.obs
         for t in range(T):
@@ -235,24 +264,26 @@ class PTD(Learner):
             self.samples += N
             if len(self.buffer) >= max(s.learning_starts, s.batch_size):
                 self.credit += N
-            if self.credit >= s.samples_per_update:
-                tu = time.perf_counter()
-                with torch_threads(s.update_threads):
-                    while self.credit >= s.samples_per_update:
-                        self.credit -= s.samples_per_update
-                        m = self.update()
-                        n_upd += 1
-                        n_actor += m["actor_samples"] > 0
-                        for k in acc:
-                            acc[k] += m[k]
-                t_update += time.perf_counter() - tu
         self.obs = obs
         pol.update_norm(obs_seen)  # fold the new observations into the input statistics
-        dt = time.perf_counter() - t0
+        tu = time.perf_counter()
+        if self.credit >= s.samples_per_update:
+            with torch_threads(s.update_threads):
+                while self.credit >= s.samples_per_update:
+                    self.credit -= s.samples_per_update
+                    m = self.update()
+                    n_upd += 1
+                    n_actor += m["actor_samples"] > 0
+                    for k in acc:
+                        acc[k] += m[k]
+        t_end = time.perf_counter()
+        dt = t_end - t0
         metrics = {
             "losses/critic": acc["critic"] / max(n_upd, 1),
             "losses/actor": acc["actor"] / max(n_actor, 1),
+            # of the rows the actor could use (explored ones / all), those with δ > 0
             "losses/positive_fraction": acc["positive"] / max(acc["explored"], 1.0),
+            "losses/actor_fraction": acc["actor_samples"] / max(acc["batch"], 1.0),
             "losses/value": acc["value"] / max(n_upd, 1),
             "losses/minibatches": float(n_upd),
         }
@@ -262,9 +293,9 @@ class PTD(Learner):
                 "charts/epsilon": eps0,
                 "charts/explored_fraction": expl_sum / (T * N),
                 "charts/samples_per_s": T * N / dt,
-                "charts/update_fraction": t_update / dt,
+                "charts/update_fraction": (t_end - tu) / dt,
                 "charts/buffer_size": float(len(self.buffer)),
-                "charts/std": float(pol.std().detach().mean()),
+                "charts/std": float(self.noise_std().mean()),
                 "charts/mean_reward": rew_sum / (T * N),
             }
         )
@@ -297,7 +328,7 @@ class PTD(Learner):
 
     def _actor_step(self, obs: torch.Tensor, act: torch.Tensor, positive: torch.Tensor) -> float:
         """One regression step of the mean toward ``act`` on the rows where ``positive``
-        (explored and δ > 0: the PTD advantage 1[δ > 0]); MSE over those rows only.
+        (the rows ``actor_rows`` picks: the PTD advantage 1[δ > 0]); MSE over those rows.
         Returns the loss (0.0, and no step, when no row is positive)."""
         if not bool(positive.any()):
             return 0.0
@@ -327,15 +358,16 @@ class PTD(Learner):
             obs, nxt, act = buf.obs[index], buf.next_obs[index], buf.act[index]
             rew, done, expl = buf.rew[index], buf.done[index], buf.explored[index]
         c_loss, delta, v = self._critic_step(obs, rew, nxt, done)
-        positive = expl & (delta > 0)
-        a_loss = self._actor_step(obs, act, positive)
+        positive = delta > 0
+        train = positive & expl if s.actor_rows == "explored_positive" else positive
+        a_loss = self._actor_step(obs, act, train)
         self.updates += 1
         if self.updates % s.target_update == 0:
             self.target_critic.load_state_dict(self.policy.critic.state_dict())
         return {
             "critic": c_loss, "actor": a_loss, "value": float(v.mean()),
-            "explored": float(expl.sum()), "positive": float(positive.sum()),
-            "actor_samples": float(positive.sum()),
+            "explored": float(expl.sum()), "positive": float((positive & expl).sum()),
+            "actor_samples": float(train.sum()), "batch": float(index.shape[0]),
         }
 
     # ------------------------------------------------------------ checkpoints

@@ -7,8 +7,8 @@ description: >-
 defaults:
   learner: ppo
   reward: paper
-  budget: paper        # 20M samples from scratch, 5M per transfer, 2M per distillation
-  seeds: [0, 1, 2, 3, 4]   # the paper reports 5 seeds, mean +- std
+  budget: hour         # the tier of the shipped PLAID run (~1 h on 2 cores); --budget paper for the paper's scale
+  seeds: [0]           # the paper reports 5 seeds: --seed 0 1 2 3 4
   eval: {episodes: 10, seconds: 20}
 strategy: tl_only
 order: [flat, incline, steps, slopes, gaps]   # the paper's task order (section 6)

@@ -27,6 +27,7 @@ from plaid_cli.curriculum import (
     plan,
 )
 from plaid_cli.errors import ConfigError
+from plaid_cli.curriculum.schema import BUILTIN_BUDGETS
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ["plaid", "multitasker", "parallel", "tl_only", "quickstart"]
@@ -100,13 +101,18 @@ def test_shipped_curricula_load_compile_and_plan(name):
 
 
 @pytest.mark.parametrize("name", ["plaid", "multitasker", "parallel", "tl_only"])
-def test_paper_curricula_use_paper_order_and_budget(name):
+def test_paper_curricula_use_paper_order_and_one_budget_tier(name):
+    # every method at the tier of the shipped five-skill run, so they compare
     cur = load_curriculum(ROOT / "curricula" / f"{name}.yaml")
     assert cur.strategy == name
     assert cur.order == ["flat", "incline", "steps", "slopes", "gaps"]
+    assert cur.defaults.budget == "hour"
     steps = compile_curriculum(cur)
     learns = [s for s in steps if s.kind == "learn"]
-    assert learns[0].params["samples"] == 20_000_000
+    assert learns[0].params["samples"] == BUILTIN_BUDGETS["hour"]["learn"]
+    for s in steps:
+        if s.kind == "distill":
+            assert s.params["samples"] == BUILTIN_BUDGETS["hour"]["distill"]
     assert by_id(steps)["eval"].tasks == tuple(cur.order)
 
 

@@ -440,6 +440,21 @@ def run(
         help="Also write TensorBoard events of each step that trains to "
              "DIR/<curriculum>/<seed>/<step> (default: the file's defaults.tensorboard).")
     ] = None,
+    executor: Annotated[str, typer.Option(
+        help="local: this machine (--jobs processes); ray: one Ray task per step, on a "
+             "local Ray instance or the cluster at --address (pip install \"plaid-cli[ray]\").")
+    ] = "local",
+    address: Annotated[Optional[str], typer.Option(
+        help="--executor ray: the cluster to join (auto, or HOST:PORT of its head); "
+             "default: start a local Ray instance.")] = None,
+    step_cpus: Annotated[Optional[list[str]], typer.Option(
+        "--step-cpus", metavar="N|STEP=N",
+        help="--executor ray: CPUs each step's task declares (default 2); STEP=N for one "
+             "step; repeatable.")] = None,
+    work_dir: Annotated[Optional[Path], typer.Option(
+        "--work-dir", help="--executor ray: where tasks keep their scratch files and "
+        "checkpoints, as DIR/<curriculum>/<seed>/<step> (default: <run dir>/.ray); on a "
+        "cluster, storage every node mounts lets a retried task resume anywhere.")] = None,
 ) -> None:
     """Run a curriculum: cached steps are skipped, interrupted ones resume."""
     import time as _time
@@ -452,13 +467,28 @@ def run(
 
     t0 = _time.monotonic()
     overrides = _overrides(budget, set_)
+    ray_options = None
+    if executor not in ("local", "ray"):
+        raise PlaidError(f"--executor {executor!r}: choose local or ray")
+    if executor == "ray":
+        from .runner.ray_executor import RayOptions, parse_step_cpus
+
+        if jobs > 1:
+            raise PlaidError("--jobs is for --executor local; Ray runs as many steps at "
+                             "once as the cluster's CPUs allow (see --step-cpus)")
+        cpus, per_step = parse_step_cpus(step_cpus)
+        ray_options = RayOptions(address=address, cpus=cpus, step_cpus=per_step,
+                                 work_dir=str(work_dir) if work_dir else None)
+    elif address or step_cpus or work_dir:
+        raise PlaidError("--address, --step-cpus and --work-dir are for --executor ray")
     if tensorboard is None:
         tensorboard = load_curriculum(curriculum).defaults.tensorboard
     with tblog.exported(tensorboard), RunProgress(err, log=out, quiet=quiet) as progress:
         runs = run_curriculum(curriculum, runs_dir, seeds=seed, jobs=jobs,
                               checkpoint_every_s=checkpoint_every, on_event=progress.handle,
                               overrides=overrides, reuse=not no_reuse,
-                              command=command_line())
+                              command=command_line(), executor=executor,
+                              ray_options=ray_options)
     out.print(f"done in {_time.monotonic() - t0:.0f} s: "
               + ", ".join(str(r.store.dir) for r in runs))
     if report_dir is not None:

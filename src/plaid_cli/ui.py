@@ -190,6 +190,20 @@ class RunProgress:
                 if s["last_print"] is None or now - s["last_print"] >= self.every_s:
                     s["last_print"] = now
                     self.log(f"  {s['title']}: {self._step_info(s)}; run: {self.overall()}")
+        elif kind == "node":  # --executor ray: where a step runs (again, after a retry)
+            s = self.steps.get(key)
+            where = f"node {info['node']}, pid {info['pid']}"
+            if s is not None:
+                s["node"] = info["node"]
+                s["title"] = f"{info['step']} (seed {info['seed']}) @ {info['node']}"
+                if self._progress is not None and s["task"] is not None:
+                    self._progress.update(s["task"], description=s["title"])
+            if not self.quiet or info.get("attempt", 1) > 1:
+                self.log(f"  ↳ {info['step']} (seed {info['seed']}) on {where}"
+                         + (f" [bold](retry {info['attempt'] - 1})[/]"
+                            if info.get("attempt", 1) > 1 else ""))
+        elif kind == "log":
+            self.log(f"  [bold yellow]![/] {info['text']}")
         elif kind == "finish":
             s = self.steps.pop(key, None)
             if s is not None:
@@ -203,7 +217,8 @@ class RunProgress:
             self.log(f"  ✓ {info['step']}  {info.get('samples', 0):,} samples, "
                      f"{info.get('wall_time_s', 0):.0f} s" + (f"; avg reward {figs}" if figs else "")
                      + (f"  [dim](reused from {info['reused_from']})[/]"
-                        if info.get("reused_from") else ""))
+                        if info.get("reused_from") else "")
+                     + (f"  [dim](on {info['node']})[/]" if info.get("node") else ""))
             self._refresh()
 
     def _refresh(self) -> None:

@@ -309,8 +309,13 @@ def run_curriculum(
     overrides: list | None = None,
     reuse: bool = True,
     command: str | None = None,
+    executor: str = "local",
+    ray_options: Any = None,
 ) -> list[SeedRun]:
     """Run every step that must run, for every seed; returns the (final) plans.
+
+    ``executor``: ``"local"`` (this process, or ``jobs`` processes) or ``"ray"`` (a Ray
+    task per step, :mod:`.ray_executor`, configured by ``ray_options``, a ``RayOptions``).
 
     Events for ``on_event(kind, info)``: ``plan`` (one per step), ``start``, ``progress``
     (a trainer's metrics row), ``finish``. Raises :class:`RunInterrupted` (exit 130 / 143)
@@ -319,15 +324,29 @@ def run_curriculum(
     path, out_root, root = Path(path), Path(out_root), Path(root)
     command = command or f"plaid run {path}"
     emit = on_event or (lambda kind, info: None)
+    make_executor = None
+    if executor == "ray":
+        from .ray_executor import RayExecutor, RayOptions, require_ray
+
+        require_ray()  # before any lock or plan: says how to install it
+        opts = ray_options or RayOptions()
+
+        def make_executor(runs):
+            ids = {p.step.id for r in runs for p in r.planned}
+            return RayExecutor(opts, ids, emit)
+    elif executor != "local":
+        raise PlaidError(f"unknown executor {executor!r}; choose local or ray")
     cur, runs = prepare(path, out_root, seeds, root, overrides, reuse, lock_command=command)
     try:
-        return _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command)
+        return _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command,
+                         make_executor)
     finally:
         for r in runs:
             r.store.unlock()
 
 
-def _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command):
+def _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command,
+              make_executor=None):
     blocked = [(r.seed, p) for r in runs for p in r.planned if p.status == "blocked"]
     if blocked:
         seed, p = blocked[0]
@@ -349,7 +368,12 @@ def _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command):
         r, p = pending[key]
         return all((r.seed, parent) not in pending for parent in p.step.parents)
 
-    ex = _Inline(emit) if jobs <= 1 else _Processes()
+    if make_executor is not None:  # another executor (Ray): no --jobs cap of its own
+        ex = make_executor(runs) if pending else _Inline(emit)
+        if getattr(ex, "unbounded", False):
+            jobs = len(pending)
+    else:
+        ex = _Inline(emit) if jobs <= 1 else _Processes()
     state = {"signal": None}
 
     def on_signal(signum, frame):
@@ -384,6 +408,9 @@ def _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command):
             kind, key, payload = ex.next_event()
             if kind == "progress":
                 emit("progress", {"seed": key[0], "step": key[1], "row": payload})
+                continue
+            if kind == "event":  # an executor's own news (Ray: a step's node, a lost node)
+                emit(*payload)
                 continue
             running.discard(key)
             if kind == "done":

@@ -200,7 +200,9 @@ class RunProgress:
                     self._progress.update(s["task"], description=s["title"])
             if not self.quiet or info.get("attempt", 1) > 1:
                 self.log(f"  ↳ {info['step']} (seed {info['seed']}) on {where}"
-                         + (f" [bold](retry {info['attempt'] - 1})[/]"
+                         + (f" [bold](retry {info['attempt'] - 1}"
+                            + (f", from its checkpoint at {info['resumed_at']:,} samples"
+                               if info.get("resumed_at") else ", from the start") + ")[/]"
                             if info.get("attempt", 1) > 1 else ""))
         elif kind == "log":
             self.log(f"  [bold yellow]![/] {info['text']}")

@@ -157,6 +157,8 @@ def _ray_step(job: StepJob, inputs: dict[str, bytes], state: dict[str, bytes], w
                                   "node_id": node_id, "host": socket.gethostname()}))
     info = {"node_id": node_id, "host": socket.gethostname(), "pid": os.getpid(),
             "attempt": attempt}
+    ckpt = files.get("checkpoint")
+    info["resumed_at"] = _ckpt_samples(ckpt) if ckpt is not None and ckpt.is_file() else 0
     key = (job.seed, job.step_id)
     if ray.get(reporter.hello.remote(key, info)):  # the run was stopped before we began
         return {"kind": "interrupted", "files": {}, **info}
@@ -169,7 +171,6 @@ def _ray_step(job: StepJob, inputs: dict[str, bytes], state: dict[str, bytes], w
                    else f"{i}-{name}")
         p.write_bytes(data)
         refs[ref] = str(p)
-    ckpt = files.get("checkpoint")
     local = dataclasses.replace(job, refs=refs, artifact=str(art),
                                 resume=bool(ckpt is not None and ckpt.is_file()))
     last = [0.0]
@@ -268,7 +269,13 @@ class RayExecutor:
                      object_store_memory=LOCAL_OBJECT_STORE, include_dashboard=False, **kw)
         try:
             self.fn = ray.remote(max_retries=opts.max_retries, retry_exceptions=False)(_ray_step)
-            self.reporter = ray.remote(num_cpus=0)(_Reporter).remote()
+            # on the driver's node, which a run cannot lose anyway
+            from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+            here = ray.get_runtime_context().get_node_id()
+            self.reporter = ray.remote(num_cpus=0, max_restarts=-1, max_task_retries=-1)(
+                _Reporter).options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+                    here, soft=True)).remote()
             self.nodes: dict[str, dict] = {}
             self._refresh_nodes()
         except BaseException:
@@ -352,7 +359,8 @@ class RayExecutor:
                 self.where[key] = payload
                 self.events.append(("event", key, ("node", {
                     "seed": key[0], "step": key[1], "node": self.node_name(payload["node_id"]),
-                    "pid": payload["pid"], "attempt": payload["attempt"]})))
+                    "pid": payload["pid"], "attempt": payload["attempt"],
+                    "resumed_at": payload["resumed_at"]})))
             else:
                 self.events.append(("progress", key, payload))
 
@@ -379,7 +387,7 @@ class RayExecutor:
             if "checkpoint" in files:  # a stale local checkpoint of this step
                 files["checkpoint"].unlink(missing_ok=True)
             return "done", key, {**out["summary"], "node": self.node_name(out["node_id"]),
-                                 "attempts": out["attempt"]}
+                                 "attempts": out["attempt"], "resumed_at": out["resumed_at"]}
         if out["kind"] == "interrupted":
             return "interrupted", key, "stopped"
         exc = PlaidError(out["message"])

@@ -4,7 +4,9 @@ The run store (:mod:`.store`) keeps one directory per curriculum and seed; this 
 the local scheduler over the step handlers of :mod:`.steps`. One loop serves both modes:
 ``jobs == 1`` runs each step in this process, ``jobs > 1`` runs up to that many
 independent steps (the Parallel baseline, several seeds) in their own processes, which
-send their progress rows back on a queue; only this process writes the index.
+send their progress rows back on a queue; only this process writes the index. A second
+executor, :class:`.ray_executor.RayExecutor` (``executor="ray"``), runs each step as a Ray
+task through the same loop.
 
 Each run directory is locked for the whole run (:meth:`RunStore.lock`). SIGINT and
 SIGTERM stop the run cleanly in both modes: every running step checkpoints (a worker is

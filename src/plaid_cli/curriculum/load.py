@@ -280,8 +280,6 @@ def loads(text: str, name: str = "<curriculum>", file: str | None = None):
     ``name`` is the curriculum's default name (a file's stem); ``file`` is what error
     messages call the source (default ``name``). Raises ConfigError.
     """
-    from .schema import Curriculum
-
     file = file or name
     data, src = parse_yaml(text, file)
     if data is None:
@@ -293,6 +291,13 @@ def loads(text: str, name: str = "<curriculum>", file: str | None = None):
         )
     if "name" not in data:
         data = {"name": name, **data}
+    return validate_curriculum(data, src)
+
+
+def validate_curriculum(data: dict, src: SourceMap) -> "Curriculum":
+    """A parsed curriculum mapping, validated; errors located through ``src``."""
+    from .schema import Curriculum
+
     try:
         cur = Curriculum.model_validate(data)
     except ValidationError as err:

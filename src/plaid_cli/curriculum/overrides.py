@@ -32,7 +32,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from ..errors import ConfigError
-from .load import SourceMap, did_you_mean, explain_validation
+from .load import SourceMap, did_you_mean, explain_validation, validate_curriculum
 from .schema import Curriculum
 
 GLOBAL_KEYS: dict[str, tuple[str, ...]] = {
@@ -130,16 +130,7 @@ def _set(data: dict, path: tuple[str, ...], value: Any, text: str) -> None:
 
 
 def _validate(data: dict, src: SourceMap) -> Curriculum:
-    from .compile import check_form
-
-    try:
-        cur = Curriculum.model_validate(data)
-    except ValidationError as exc:
-        raise explain_validation(exc, Curriculum, data, src) from None
-    cur._source = src
-    cur._raw = data
-    check_form(cur)
-    return cur
+    return validate_curriculum(data, src)
 
 
 def _setting_targets(o: Override, learner: str, fields: SettingFields | None,

@@ -208,13 +208,11 @@ def train(
 
     def make_learner(policy):
         if distill:
-            # beta's schedule follows the step's budget unless anneal_updates is set
-            return learner_cls(policy, experts, env, settings, seed=cfg.seed,
-                               samples=cfg.samples)
+            return learner_cls(policy, experts, env, settings, seed=cfg.seed)
         return learner_cls(policy, env, settings, seed=cfg.seed)
 
     settings = make_settings(settings_cls, cfg.settings, cfg.algo)
-    if distill:  # the manifest records the schedule actually used
+    if distill:  # beta's schedule follows the budget; the manifest records it
         from .distill import anneal_updates_for
 
         settings = settings.model_copy(

@@ -6,6 +6,7 @@ import io
 import json
 import os
 import pickle
+from pathlib import Path
 
 import pytest
 import torch
@@ -13,14 +14,13 @@ from rich.console import Console
 
 import plaid_cli
 from plaid_cli.errors import ArtifactError
-from plaid_cli.policy import artifact
+from plaid_cli.policy import migrate
 from plaid_cli.policy.artifact import (
     FORMAT_VERSION,
     check_observation_fit,
     content_hash,
     load_checkpoint,
     load_policy,
-    manifest_table,
     read_manifest,
     save_checkpoint,
     save_policy,
@@ -28,6 +28,7 @@ from plaid_cli.policy.artifact import (
 )
 from plaid_cli.policy.networks import ActorCritic, NetworkSpec
 from plaid_cli.sim import biped, observations as obs_mod
+from plaid_cli.ui import manifest_table
 
 SMALL = NetworkSpec(hidden=(16, 8))
 SIGHTED = NetworkSpec(hidden=(16, 8), features=("character", "terrain"), terrain_dense=4)
@@ -143,6 +144,10 @@ def test_manifest_table_renders_key_facts(saved):
     text = console.file.getvalue()
     for needle in (str(path), m["sha256"], "flat", "ppo", "16 x 8", "eval flat.return", "321.2"):
         assert needle in text
+    assert "migrated" not in text
+    console = Console(file=io.StringIO(), width=200)
+    console.print(manifest_table({**m, "migrated_from": 1}))
+    assert f"{FORMAT_VERSION} (the file is format 1, migrated on load)" in console.file.getvalue()
 
 
 # ------------------------------------------------------------------ atomic writes
@@ -254,22 +259,91 @@ def test_newer_format_refused_before_hash(tmp_path, saved):
 
 
 def test_older_format_uses_migrations(tmp_path, saved, monkeypatch):
-    """Pretend this plaid reads format 2, so the real format-1 file is an older one."""
+    """Pretend this plaid reads a format one newer, so the real file is an older one."""
     path, policy = saved
-    monkeypatch.setattr(artifact, "FORMAT_VERSION", 2)
-    _refused(path, "format 1, which this plaid .* cannot migrate")
+    monkeypatch.setattr(migrate, "FORMAT_VERSION", FORMAT_VERSION + 1)
+    _refused(path, f"format {FORMAT_VERSION}, which this plaid .* cannot migrate")
 
     calls = []
 
-    def one_to_two(raw: dict) -> dict:
+    def step(raw: dict, manifest: dict):
         calls.append(raw["plaid_artifact"])
-        return {**raw, "plaid_artifact": 2}
+        return {**raw, "plaid_artifact": FORMAT_VERSION + 1}, {
+            **manifest, "format_version": FORMAT_VERSION + 1}
 
-    monkeypatch.setitem(artifact.MIGRATIONS, 1, one_to_two)
-    loaded, _ = load_policy(path)
-    assert calls == [1]
+    monkeypatch.setitem(migrate.MIGRATIONS, FORMAT_VERSION, step)
+    loaded, manifest = load_policy(path)
+    assert calls == [FORMAT_VERSION]
+    assert manifest["migrated_from"] == FORMAT_VERSION
     obs = _obs()
     assert torch.equal(loaded.mean(obs), policy.mean(obs))
+
+    def broken(raw: dict, manifest: dict):
+        raise KeyError("lineage")
+
+    monkeypatch.setitem(migrate.MIGRATIONS, FORMAT_VERSION, broken)
+    _refused(path, f"migrating it from format {FORMAT_VERSION} to {FORMAT_VERSION + 1} failed")
+
+
+def _as_format_1(path, out, drop_lineage=True, scalar_count=True) -> dict:
+    """Rewrite a new file as an early format-1 one (as ``models/flat.pt`` is): no
+    ``lineage.experts`` / ``lineage.injected``, one shared norm count; validly hashed."""
+    raw = _raw(path)
+    manifest = json.loads(raw["manifest"])
+    manifest["format_version"] = 1
+    if drop_lineage:
+        del manifest["lineage"]["experts"], manifest["lineage"]["injected"]
+    if scalar_count:
+        raw["state_dict"]["norm.count"] = raw["state_dict"]["norm.count"].max().clone()
+    raw["plaid_artifact"] = 1
+    _resave_consistent(raw, manifest, out)
+    return manifest
+
+
+def test_format_1_files_migrate_on_load_and_keep_their_hash(tmp_path, saved):
+    path, policy = saved
+    old = tmp_path / "old.pt"
+    written = _as_format_1(path, old)
+    before = old.read_bytes()
+    loaded, manifest = load_policy(old)
+    assert manifest["sha256"] == written["sha256"]  # still the file's name: lineage, runs
+    assert manifest["format_version"] == FORMAT_VERSION == 2
+    assert manifest["migrated_from"] == 1
+    assert manifest["lineage"]["experts"] == {} and manifest["lineage"]["injected"] == []
+    assert read_manifest(old) == manifest
+    assert old.read_bytes() == before  # nothing is written back
+    # the shared count became one count per input; the function is unchanged
+    assert loaded.norm.count.shape == policy.norm.count.shape
+    assert (loaded.norm.count == policy.norm.count.max()).all()
+    obs = _obs()
+    assert torch.equal(loaded.mean(obs), policy.mean(obs))
+    # a later format-1 file that already has the keys keeps their values
+    later = tmp_path / "later.pt"
+    m = _as_format_1(path, later, drop_lineage=False, scalar_count=False)
+    assert read_manifest(later)["lineage"] == m["lineage"]
+
+
+def test_format_1_file_is_still_hash_checked_before_migrating(tmp_path, saved):
+    path, _ = saved
+    old = tmp_path / "old.pt"
+    _as_format_1(path, old)
+    raw = _raw(old)
+    raw["state_dict"]["actor.l1.weight"][0, 0] += 0.5
+    torch.save(raw, old)
+    _refused(old, "content hash mismatch")
+
+
+def test_shipped_format_1_flat_policy_loads_migrated(tmp_path):
+    shipped = Path(__file__).resolve().parents[1] / "models" / "flat.pt"
+    if not shipped.exists():
+        pytest.skip("models/flat.pt is not in this checkout")
+    assert _raw(shipped)["plaid_artifact"] == 1
+    assert "experts" not in json.loads(_raw(shipped)["manifest"])["lineage"]
+    policy, manifest = load_policy(shipped)
+    assert manifest["migrated_from"] == 1 and manifest["format_version"] == FORMAT_VERSION
+    assert manifest["sha256"] == json.loads(_raw(shipped)["manifest"])["sha256"]
+    assert set(manifest["lineage"]) == {"parents", "step", "curriculum", "experts", "injected"}
+    assert policy.norm.count.shape == policy.norm.mean.shape
 
 
 def test_invalid_format_number(tmp_path, saved):

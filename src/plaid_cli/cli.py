@@ -1,10 +1,14 @@
 """The ``plaid`` command line. Each command parses, calls one library function and maps
-errors to exit codes; nothing imports this module (DESIGN.md)."""
+errors to exit codes. Nothing in the package imports this module: the library works
+without the CLI, and the CLI imports the heavy parts (torch, MuJoCo) only inside the
+command that needs them, so ``plaid --help`` starts fast (tests/test_structure.py checks
+the first)."""
 
 from __future__ import annotations
 
 import os
 import sys
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -30,6 +34,61 @@ app.add_typer(models_app, name="models")
 # off a terminal (pipes, CI logs) rich assumes 80 columns, too narrow for the eval table
 out = Console() if Console().is_terminal else Console(width=140)
 err = Console(stderr=True)
+
+#: where runs are stored unless --runs says otherwise: <runs>/<curriculum>/<seed>
+RUNS_DIR = Path("models")
+
+
+# The choices of the options that take one of a fixed set of words, as enums so that
+# --help lists them and a wrong word is a usage error naming the right ones. They are
+# spelled out here rather than read from their registries (learn.train.learners(),
+# sim.rewards.PRESETS), which would import torch or MuJoCo at every start of the CLI;
+# tests/test_cli.py checks that they match.
+class _Choice(str, Enum):
+    """One word of a fixed set; ``str()`` and f-strings give the word."""
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class Learner(_Choice):
+    """RL learners of ``plaid train`` (distillation is ``plaid distill``)."""
+
+    ppo = "ppo"
+    ptd = "ptd"
+
+
+class RewardPreset(_Choice):
+    """Reward presets (sim/rewards.py)."""
+
+    paper = "paper"
+    terrainrl = "terrainrl"
+
+
+class PlanFormat(_Choice):
+    """What ``plaid plan`` prints: a table, or the step graph for Mermaid or Graphviz."""
+
+    text = "text"
+    mermaid = "mermaid"
+    dot = "dot"
+
+
+class Executor(_Choice):
+    """Where ``plaid run`` runs the steps."""
+
+    local = "local"
+    ray = "ray"
+
+
+class InjectInit(_Choice):
+    """How ``plaid inject`` initialises the new input branch (policy/inject.py)."""
+
+    zero = "zero"
+    small = "small"
+
+
+RunsOpt = Annotated[Path, typer.Option(
+    "--runs", help="Where runs are stored (<runs>/<curriculum>/<seed>).")]
 
 
 def _version(value: bool) -> None:
@@ -126,7 +185,9 @@ def train(
     tasks: Annotated[
         Optional[str], typer.Option(help="Several tasks, comma-separated (MultiTasker).")
     ] = None,
-    algo: Annotated[str, typer.Option(help="Learner: ppo (default) or ptd (the paper's).")] = "ppo",
+    algo: Annotated[Learner, typer.Option(
+        help="RL learner: ppo, or ptd (the paper's); to distill experts use plaid distill."
+    )] = Learner.ppo,
     init: Annotated[
         Optional[Path], typer.Option("--from", help="Fine-tune this policy (transfer).")
     ] = None,
@@ -135,7 +196,7 @@ def train(
     features: Annotated[
         Optional[str], typer.Option(help="Feature groups of a new policy, e.g. character,terrain.")
     ] = None,
-    reward: Annotated[str, typer.Option(help="Reward preset: paper or terrainrl.")] = "paper",
+    reward: Annotated[RewardPreset, typer.Option(help="Reward preset.")] = RewardPreset.paper,
     set_: Annotated[
         Optional[list[str]],
         typer.Option("--set", help="Learner setting key=value (repeatable), e.g. --set lr=1e-4."),
@@ -154,9 +215,9 @@ def train(
     if task and tasks:
         raise PlaidError("give --task or --tasks, not both")
     cfg = TrainConfig(
-        out=output, tasks=task_list, algo=algo, samples=samples, seed=seed, init=init,
+        out=output, tasks=task_list, algo=algo.value, samples=samples, seed=seed, init=init,
         settings=parse_set(set_), features=tuple(_csv(features)) if features else None,
-        reward=make_reward_config(reward), checkpoint_every_s=checkpoint_every,
+        reward=make_reward_config(reward.value), checkpoint_every_s=checkpoint_every,
         eval_episodes=eval_episodes, command=command_line(), tensorboard=tensorboard,
     )
     _run_training(cfg, resume, force, f"{algo} on {','.join(task_list)}")
@@ -172,10 +233,12 @@ def eval_(
     seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=0.1, max=100)] = 20.0,
     seed: Annotated[Optional[int], typer.Option(help="Evaluation terrain seed.")] = None,
     reward: Annotated[str, typer.Option(
-        help="Reward preset(s) to score with, comma-separated: paper, terrainrl "
-             "(e.g. paper,terrainrl prints both side by side).")] = "paper",
+        metavar="PRESET[,PRESET]",
+        help="Reward preset(s) to score with, comma-separated: "
+             + ", ".join(p.value for p in RewardPreset)
+             + " (paper,terrainrl prints both side by side).")] = "paper",
     json_out: Annotated[Optional[Path], typer.Option("--json", help="Also write JSON here.")] = None,
-    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+    runs_dir: RunsOpt = RUNS_DIR,
 ) -> None:
     """Evaluate policies: average reward per step, distance, speed, falls, time survived."""
     import json
@@ -184,7 +247,7 @@ def eval_(
     from .policy import artifact
     from .sim.rewards import make_reward_config
 
-    presets = _csv(reward)
+    presets = _reward_presets(reward)
     configs = {name: make_reward_config(name) for name in presets}
     results = []
     for path in policies:
@@ -221,6 +284,16 @@ def eval_(
         out.print(f"wrote {json_out}")
 
 
+def _reward_presets(value: str) -> list[str]:
+    """``paper`` or ``paper,terrainrl``: known presets, at least one."""
+    names = _csv(value)
+    known = [p.value for p in RewardPreset]
+    if not names or any(n not in known for n in names):
+        raise PlaidError(f"--reward {value!r}: the reward presets are {', '.join(known)}; "
+                         "give one, or several comma-separated (paper,terrainrl)")
+    return names
+
+
 @app.command()
 def render(
     policy: Annotated[
@@ -236,7 +309,7 @@ def render(
     ),
     seconds: Annotated[float, typer.Option(help="Seconds of simulated time.", min=0.1, max=100)] = 4.0,
     seed: Annotated[int, typer.Option(help="Terrain seed.")] = 0,
-    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+    runs_dir: RunsOpt = RUNS_DIR,
 ) -> None:
     """Render a policy (or the reference motion) walking on a generated terrain."""
     from .sim.playback import render_reference
@@ -257,16 +330,16 @@ def inject(
     policy: Annotated[Path, typer.Argument(help="The policy to add inputs to.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="New policy file (.pt).")],
     features: Annotated[str, typer.Option(help="Feature groups to add (comma-separated).")] = "terrain",
-    init: Annotated[
-        str, typer.Option(help="zero: function kept exactly (paper); small: 0.01 x random (code).")
-    ] = "zero",
+    init: Annotated[InjectInit, typer.Option(
+        help="zero: function kept exactly (paper); small: 0.01 x random (code).")
+    ] = InjectInit.zero,
     seed: Annotated[int, typer.Option(help="Seed of the new branch's random init.")] = 0,
 ) -> None:
     """Input injection: a policy that also reads new features and computes the same function."""
     from .learn.train import command_line
     from .runner.steps import inject_file
 
-    m, manifest = inject_file(policy, output, _csv(features), init=init, seed=seed,
+    m, manifest = inject_file(policy, output, _csv(features), init=init.value, seed=seed,
                               command=command_line())
     out.print(f"wrote {output}  (reads {', '.join(m['network']['features'])}; parent "
               f"{manifest['sha256'][:12]}, sha256 {m['sha256'][:12]})")
@@ -324,8 +397,8 @@ def distill(
     _run_training(cfg, resume, force, f"distill {','.join(t for t, _ in exp)}")
 
 
-def _resolve_policy(ref: Path, runs: Path = Path("models")) -> Path:
-    """A policy file, or a step of a run: ``models/<curriculum>/<seed>/<step>``,
+def _resolve_policy(ref: Path, runs: Path) -> Path:
+    """A policy file, or a step of a run under ``runs``: ``<runs>/<curriculum>/<seed>/<step>``,
     ``<curriculum>/<seed>/<step>`` or ``<curriculum>:<step>`` (seed 0)."""
     from .runner.store import resolve
 
@@ -369,11 +442,12 @@ def _overrides(budget: Optional[str], sets: Optional[list[str]]) -> list:
 @app.command()
 def validate(
     curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
+    runs_dir: RunsOpt = RUNS_DIR,
 ) -> None:
     """Validate a curriculum (schema, references, features, cycles) without running it."""
     from .runner.execute import prepare
 
-    cur, runs = prepare(curriculum, Path("models"), None, Path("."), reuse=False)
+    cur, runs = prepare(curriculum, runs_dir, None, Path("."), reuse=False)
     n = len(runs[0].planned) if runs else 0
     out.print(f"{curriculum}: valid — curriculum {cur.name!r}, {n} steps, "
               f"seeds {[r.seed for r in runs]}")
@@ -382,9 +456,11 @@ def validate(
 @app.command()
 def plan(
     curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
-    fmt: Annotated[str, typer.Option("--format", help="text, mermaid or dot.")] = "text",
+    fmt: Annotated[PlanFormat, typer.Option(
+        "--format", help="A table, or the step graph as Mermaid or Graphviz dot.")
+    ] = PlanFormat.text,
     seed: Annotated[Optional[list[int]], typer.Option(help="Only these seeds.")] = None,
-    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+    runs_dir: RunsOpt = RUNS_DIR,
     budget: BudgetOpt = None,
     set_: SetOpt = None,
     no_reuse: NoReuseOpt = False,
@@ -393,15 +469,13 @@ def plan(
     from .curriculum import dot, mermaid
     from .runner.execute import prepare
 
-    if fmt not in ("text", "mermaid", "dot"):
-        raise PlaidError(f"--format must be text, mermaid or dot, not {fmt!r}")
     _, runs = prepare(curriculum, runs_dir, seed or None, Path("."),
                       overrides=_overrides(budget, set_), reuse=not no_reuse)
     for r in runs:
-        if fmt == "mermaid":
+        if fmt is PlanFormat.mermaid:
             out.print(mermaid(r.planned), markup=False, highlight=False)
             continue
-        if fmt == "dot":
+        if fmt is PlanFormat.dot:
             out.print(dot(r.planned), markup=False, highlight=False)
             continue
         table = Table(title=f"plan of {curriculum} (seed {r.seed}) in {r.store.dir}")
@@ -420,12 +494,52 @@ def plan(
         out.print(table)
 
 
+QuietOpt = Annotated[bool, typer.Option(
+    "--quiet", "-q", help="No plan lines or progress; one line per step started and finished.")]
+RunTensorBoardOpt = Annotated[Optional[Path], typer.Option(
+    "--tensorboard", metavar="DIR",
+    help="Also write TensorBoard events of each step that trains to "
+         "DIR/<curriculum>/<seed>/<step> (default: the file's defaults.tensorboard).")]
+ExecutorOpt = Annotated[Executor, typer.Option(
+    help="local: this machine (--jobs processes); ray: one Ray task per step, on a "
+         "local Ray instance or the cluster at --address (pip install \"plaid-cli[ray]\").")]
+AddressOpt = Annotated[Optional[str], typer.Option(
+    help="--executor ray: the cluster to join (auto, or HOST:PORT of its head); "
+         "default: start a local Ray instance.")]
+StepCpusOpt = Annotated[Optional[list[str]], typer.Option(
+    "--step-cpus", metavar="N|STEP=N",
+    help="--executor ray: CPUs each step's task declares (default 2); STEP=N for one "
+         "step; repeatable.")]
+WorkDirOpt = Annotated[Optional[Path], typer.Option(
+    "--work-dir", help="--executor ray: where tasks keep their scratch files and "
+    "checkpoints, as DIR/<curriculum>/<seed>/<step> (default: <run dir>/.ray); on a "
+    "cluster, storage every node mounts lets a retried task resume anywhere.")]
+
+
+def _ray_options(executor: Executor, jobs: int, address: Optional[str],
+                 step_cpus: Optional[list[str]], work_dir: Optional[Path]):
+    """The Ray executor's options (None for --executor local), or an error for options
+    that do not go with the executor."""
+    if executor is Executor.local:
+        if address or step_cpus or work_dir:
+            raise PlaidError("--address, --step-cpus and --work-dir are for --executor ray")
+        return None
+    from .runner.ray_executor import RayOptions, parse_step_cpus
+
+    if jobs > 1:
+        raise PlaidError("--jobs is for --executor local; Ray runs as many steps at "
+                         "once as the cluster's CPUs allow (see --step-cpus)")
+    cpus, per_step = parse_step_cpus(step_cpus)
+    return RayOptions(address=address, cpus=cpus, step_cpus=per_step,
+                      work_dir=str(work_dir) if work_dir else None)
+
+
 @app.command()
 def run(
     curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
     seed: Annotated[Optional[list[int]], typer.Option(help="Run these seeds (default: the file's).")] = None,
     jobs: Annotated[int, typer.Option(help="Independent steps run at once (processes).", min=1)] = 1,
-    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+    runs_dir: RunsOpt = RUNS_DIR,
     checkpoint_every: Annotated[float, typer.Option(help="Seconds between checkpoints.", min=0.5)] = 60.0,
     report_dir: Annotated[
         Optional[Path], typer.Option("--report", help="Write a report here when done.")
@@ -433,28 +547,12 @@ def run(
     budget: BudgetOpt = None,
     set_: SetOpt = None,
     no_reuse: NoReuseOpt = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No plan lines or progress; "
-                                        "one line per step started and finished.")] = False,
-    tensorboard: Annotated[Optional[Path], typer.Option(
-        "--tensorboard", metavar="DIR",
-        help="Also write TensorBoard events of each step that trains to "
-             "DIR/<curriculum>/<seed>/<step> (default: the file's defaults.tensorboard).")
-    ] = None,
-    executor: Annotated[str, typer.Option(
-        help="local: this machine (--jobs processes); ray: one Ray task per step, on a "
-             "local Ray instance or the cluster at --address (pip install \"plaid-cli[ray]\").")
-    ] = "local",
-    address: Annotated[Optional[str], typer.Option(
-        help="--executor ray: the cluster to join (auto, or HOST:PORT of its head); "
-             "default: start a local Ray instance.")] = None,
-    step_cpus: Annotated[Optional[list[str]], typer.Option(
-        "--step-cpus", metavar="N|STEP=N",
-        help="--executor ray: CPUs each step's task declares (default 2); STEP=N for one "
-             "step; repeatable.")] = None,
-    work_dir: Annotated[Optional[Path], typer.Option(
-        "--work-dir", help="--executor ray: where tasks keep their scratch files and "
-        "checkpoints, as DIR/<curriculum>/<seed>/<step> (default: <run dir>/.ray); on a "
-        "cluster, storage every node mounts lets a retried task resume anywhere.")] = None,
+    quiet: QuietOpt = False,
+    tensorboard: RunTensorBoardOpt = None,
+    executor: ExecutorOpt = Executor.local,
+    address: AddressOpt = None,
+    step_cpus: StepCpusOpt = None,
+    work_dir: WorkDirOpt = None,
 ) -> None:
     """Run a curriculum: cached steps are skipped, interrupted ones resume."""
     import time as _time
@@ -467,27 +565,14 @@ def run(
 
     t0 = _time.monotonic()
     overrides = _overrides(budget, set_)
-    ray_options = None
-    if executor not in ("local", "ray"):
-        raise PlaidError(f"--executor {executor!r}: choose local or ray")
-    if executor == "ray":
-        from .runner.ray_executor import RayOptions, parse_step_cpus
-
-        if jobs > 1:
-            raise PlaidError("--jobs is for --executor local; Ray runs as many steps at "
-                             "once as the cluster's CPUs allow (see --step-cpus)")
-        cpus, per_step = parse_step_cpus(step_cpus)
-        ray_options = RayOptions(address=address, cpus=cpus, step_cpus=per_step,
-                                 work_dir=str(work_dir) if work_dir else None)
-    elif address or step_cpus or work_dir:
-        raise PlaidError("--address, --step-cpus and --work-dir are for --executor ray")
+    ray_options = _ray_options(executor, jobs, address, step_cpus, work_dir)
     if tensorboard is None:
         tensorboard = load_curriculum(curriculum).defaults.tensorboard
     with tblog.exported(tensorboard), RunProgress(err, log=out, quiet=quiet) as progress:
         runs = run_curriculum(curriculum, runs_dir, seeds=seed, jobs=jobs,
                               checkpoint_every_s=checkpoint_every, on_event=progress.handle,
                               overrides=overrides, reuse=not no_reuse,
-                              command=command_line(), executor=executor,
+                              command=command_line(), executor=executor.value,
                               ray_options=ray_options)
     out.print(f"done in {_time.monotonic() - t0:.0f} s: "
               + ", ".join(str(r.store.dir) for r in runs))
@@ -500,9 +585,9 @@ def run(
 
 @app.command()
 def status(
-    target: Annotated[Path, typer.Argument(help="A run directory (models/<curriculum>/<seed>) "
+    target: Annotated[Path, typer.Argument(help="A run directory (<runs>/<curriculum>/<seed>) "
                                            "or a curriculum file (every seed).")],
-    runs_dir: Annotated[Path, typer.Option("--runs", help="Where runs are stored.")] = Path("models"),
+    runs_dir: RunsOpt = RUNS_DIR,
     budget: BudgetOpt = None,
     set_: SetOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
@@ -534,7 +619,8 @@ def status(
 
 @app.command()
 def report(
-    run_dirs: Annotated[list[Path], typer.Argument(help="Run directories (models/<curriculum>/<seed>).")],
+    run_dirs: Annotated[list[Path], typer.Argument(
+        help="Run directories (<runs>/<curriculum>/<seed>, e.g. models/plaid/0).")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
     gif: Annotated[bool, typer.Option(help="Render each final policy on mixed terrain.")] = True,
 ) -> None:
@@ -547,7 +633,7 @@ def report(
 
 @models_app.command("list")
 def models_list(
-    folder: Annotated[Path, typer.Argument(help="Folder to search (recursively).")] = Path("models"),
+    folder: Annotated[Path, typer.Argument(help="Folder to search (recursively).")] = RUNS_DIR,
 ) -> None:
     """List the policy files under a folder: hash, tasks, features, learner, samples."""
     from .errors import ArtifactError
@@ -581,7 +667,9 @@ def models_show(
     if json_out:
         out.print_json(json.dumps(manifest))
     else:
-        out.print(artifact.manifest_table(manifest, path))
+        from .ui import manifest_table
+
+        out.print(manifest_table(manifest, path))
 
 
 def _expand_nargs(argv: list[str], flag: str) -> list[str]:
@@ -605,6 +693,20 @@ def _expand_nargs(argv: list[str], flag: str) -> list[str]:
     return out_
 
 
+def _refuse_train_distill(argv: list[str]) -> None:
+    """``plaid train --algo distill``: an error pointing to ``plaid distill``. (Checked on
+    the command line because ``distill`` is not one of --algo's choices: a usage error
+    would only list ppo and ptd.)"""
+    if argv[:1] != ["train"]:
+        return
+    pairs = zip(argv, argv[1:] + [""])
+    if any(a == "--algo=distill" or (a == "--algo" and b == "distill") for a, b in pairs):
+        raise PlaidError(
+            "plaid train learns by RL (--algo ppo or ptd). Distillation of task experts "
+            "into one student is its own command: plaid distill --experts TASK=EXPERT.pt "
+            "[TASK=EXPERT.pt ...] -o STUDENT.pt (see plaid distill --help)")
+
+
 def main() -> None:
     """Entry point: user errors become one paragraph and a non-zero exit, never a traceback.
 
@@ -612,6 +714,7 @@ def main() -> None:
     plaid's own user-facing error; anything else is a bug and says so.
     """
     try:
+        _refuse_train_distill(sys.argv[1:])
         app(args=_expand_nargs(sys.argv[1:], "--experts"))
     except PlaidError as exc:
         from rich.markup import escape  # a message's own brackets are text, not markup

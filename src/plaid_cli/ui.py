@@ -1,12 +1,17 @@
-"""Terminal display of long runs: a rich progress bar on a terminal, plain lines elsewhere."""
+"""Terminal display: long runs (a rich progress bar on a terminal, plain lines
+elsewhere) and policy manifests (``plaid models show``)."""
 
 from __future__ import annotations
 
+import os
 import sys
 import time
+from collections.abc import Mapping
+from typing import Any
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
 
 
 class TrainProgress:
@@ -245,3 +250,74 @@ def _eta(seconds: float) -> str:
     if seconds >= 60:
         return f"{seconds // 60} min {seconds % 60:02d} s"
     return f"{seconds} s"
+
+
+# ------------------------------------------------------------------------ manifests
+def _fmt(value: Any) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value).lower() if isinstance(value, bool) else "—"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(_fmt(v) for v in value) if value else "—"
+    return str(value)
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    rows: list[tuple[str, Any]] = []
+    for k in d:
+        v = d[k]
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping) and v:
+            rows += _flatten(v, key + ".")
+        else:
+            rows.append((key, v))
+    return rows
+
+
+def _manifest_rows(manifest: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    net = manifest.get("network") or {}
+    lineage = manifest.get("lineage") or {}
+    wall = manifest.get("wall_time_s")
+    samples = manifest.get("samples")
+    fmt = manifest.get("format_version")
+    if manifest.get("migrated_from") is not None:
+        fmt = f"{fmt} (the file is format {manifest['migrated_from']}, migrated on load)"
+    return [
+        ("kind", manifest.get("kind")),
+        ("sha256", manifest.get("sha256")),
+        ("format", fmt),
+        ("plaid version", manifest.get("plaid_version")),
+        ("created", manifest.get("created")),
+        ("tasks", manifest.get("tasks")),
+        ("learner", manifest.get("learner")),
+        ("samples", f"{samples:,}" if isinstance(samples, int) else samples),
+        ("wall time", f"{wall:.1f} s" if isinstance(wall, (int, float)) else wall),
+        ("features", net.get("features")),
+        ("hidden", " x ".join(map(str, net.get("hidden", ()))) or None),
+        ("action prior", net.get("action_prior")),
+        ("parents", [str(p)[:12] for p in lineage.get("parents", [])]),
+        ("step", lineage.get("step")),
+        ("curriculum", lineage.get("curriculum")),
+        ("command", manifest.get("command")),
+    ]
+
+
+def manifest_table(
+    manifest: Mapping[str, Any], path: str | os.PathLike | None = None
+) -> Table:
+    """A two-column rich table of a policy manifest, for ``plaid models show FILE``."""
+    sha = str(manifest.get("sha256", ""))[:12]  # artifact.short_hash, without torch
+    table = Table(title=f"policy {sha}", show_header=False, box=None)
+    table.add_column("field", style="bold")
+    table.add_column("value", overflow="fold")
+    if path is not None:
+        table.add_row("file", str(path))
+    for key, value in _manifest_rows(manifest):
+        table.add_row(key, _fmt(value))
+    evaluation = manifest.get("evaluation") or {}
+    if evaluation:
+        table.add_section()
+        for key, value in _flatten(evaluation):
+            table.add_row(f"eval {key}", _fmt(value))
+    return table

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -377,6 +378,39 @@ def test_defaults_are_the_papers() -> None:
     assert T.make_params("steps", {"height_max": 0.2}).height_max == 0.2
     for k in KINDS:
         assert isinstance(T.describe(k), str) and T.describe(k)
+
+
+def _readme_terrain_table() -> dict[str, str]:
+    readme = Path(__file__).resolve().parents[1] / "README.md"
+    if not readme.exists():
+        pytest.skip("README.md is not in this checkout")
+    lines = readme.read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.strip() == "| terrain | default |")
+    rows = {}
+    for line in lines[start + 2:]:
+        if not line.strip().startswith("|"):
+            break
+        kind, text = (c.strip() for c in line.strip().strip("|").split("|", 1))
+        rows[kind] = text
+    return rows
+
+
+def test_readme_terrain_table_states_the_parameter_models_defaults() -> None:
+    # the pydantic models are the one source of the defaults; the README says them again
+    assert _readme_terrain_table() == {k: T.summary(k) for k in KINDS}
+
+
+def test_descriptions_follow_the_defaults() -> None:
+    # generated, not written: the numbers move with the models' defaults
+    assert "20-25 degrees" in T.describe("incline") and "20-25°" in T.summary("incline")
+    assert T._layouts({**T._DEFAULTS, "incline": T.make_params(
+        "incline", {"angle_min_deg": 10, "angle_max_deg": 12})})["incline"].endswith(
+        "slant of 10-12 degrees per episode")
+    g = T._summaries({**T._DEFAULTS, "gaps": T.make_params("gaps", {"depth_max": 1.2})})
+    assert g["gaps"].startswith("25-30 cm wide, 85-120 cm deep")
+    for k, cls in T.TERRAINS.items():
+        assert f"Defaults: {T.summary(k)}." in cls.__doc__
+        assert f"* {k} - {T.summary(k)}" in T.__doc__
 
 
 def test_unknown_kind() -> None:

@@ -6,20 +6,18 @@ The ground is a 1-D height profile sampled on a fixed grid ``GRID`` (``NCOL`` po
 points MuJoCo's hfield surface is linear along x, which is exactly what ``np.interp`` on
 ``GRID`` gives, so :meth:`Terrain.height_at` is the height the physics sees.
 
-The kinds and their default ranges are those of Berseth et al. 2018 ("Progressive
-Reinforcement Learning with Distillation for Multi-Skilled Motion Control"), section 5
-(see FACTS.md, "Terrains"):
-
-* flat    - flat ground;
-* incline - one constant slant per episode, 20-25 degrees;
-* steps   - flat treads 1.0-1.5 m long, each step up 5-15 cm;
-* slopes  - the slope angle changes every 10 cm by a value in +-20 degrees;
-* gaps    - gaps 25-30 cm wide (85-90 cm deep, from the paper's code), 2.0-2.5 m apart;
-* mixed   - a random mix of the above.
-
 Every terrain is flat at height 0 for ``x <= START_FLAT`` (the biped starts near x = 0);
 the features begin there. A new terrain per episode comes from the caller's
 ``np.random.Generator``: :func:`generate` is deterministic given the generator's state.
+
+The default parameters are those of Berseth et al. 2018 ("Progressive Reinforcement
+Learning with Distillation for Multi-Skilled Motion Control"), section 5 (see FACTS.md,
+"Terrains"); the gaps' depth is from the paper's code. The parameter models below
+(``FlatParams`` ... ``MixedParams``) are the one source of these numbers: :func:`summary`
+and :func:`describe` (``plaid env list``), the list that ends this docstring and the
+"Defaults" line of each model's docstring are generated from them, and a test checks the
+README's terrain table against :func:`summary`. The kinds and their defaults:
+
 """
 
 from __future__ import annotations
@@ -77,9 +75,9 @@ class FlatParams(BaseModel):
 class InclineParams(BaseModel):
     """One constant slant per episode, its angle drawn uniformly in [min, max] degrees.
 
-    Paper (section 5): a 20-25 degree incline. Negative angles go downhill. The course
-    rises ~71 m at 25 degrees over the 153 m after the start zone, which fits the hfield's
-    80 m elevation; steeper angles level off into a plateau where the span would not fit.
+    Negative angles go downhill. The course rises ~71 m at 25 degrees over the 153 m after
+    the start zone, which fits the hfield's 80 m elevation; steeper angles level off into a
+    plateau where the span would not fit.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -99,8 +97,7 @@ class InclineParams(BaseModel):
 class StepsParams(BaseModel):
     """Flat treads of random length separated by steps of random height.
 
-    Paper (section 5): treads 1.0-1.5 m long, each step up 5-15 cm. A step goes down
-    instead with probability ``down_prob`` (0 in the paper).
+    A step goes down instead of up with probability ``down_prob``.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -121,8 +118,8 @@ class StepsParams(BaseModel):
 class SlopesParams(BaseModel):
     """A continuous, piecewise-linear profile whose slope angle does a clipped random walk.
 
-    Paper (section 5): the slope changes every 10 cm by a value in +-20 degrees; the angle
-    is clipped to +-``max_deg`` so the ground stays walkable.
+    The slope changes every ``segment`` m by a value in +-``change_deg``; the angle is
+    clipped to +-``max_deg`` so the ground stays walkable.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -141,11 +138,7 @@ class SlopesParams(BaseModel):
 
 
 class GapsParams(BaseModel):
-    """Flat ground interrupted by gaps (vertical-walled trenches).
-
-    Paper (section 5): gaps 25-30 cm wide with 2.0-2.5 m of flat ground between them; the
-    paper's code makes them 85-90 cm deep.
-    """
+    """Flat ground interrupted by gaps (vertical-walled trenches)."""
 
     model_config = ConfigDict(extra="forbid")
     width_min: float = Field(0.25, ge=DX, le=2.0, description="narrowest gap (m)")
@@ -175,8 +168,8 @@ class MixedParams(BaseModel):
 
     Paper (section 5): "a combination of the above terrains where a portion is randomly
     chosen from the above terrain types". Each section is laid out by its kind's own
-    generator with that task's default parameters (a 20-25 degree uphill incline, 5-15 cm
-    steps, ...), unless ``section_params`` overrides some of them for that kind. Section
+    generator with that task's default parameters, unless ``section_params`` overrides
+    some of them for that kind. Section
     lengths are uniform in [section_min, section_max] m; the kind of each is drawn
     uniformly from ``kinds``. Sections join continuously in height, all drawn from the
     episode's seeded generator.
@@ -220,15 +213,63 @@ TERRAINS: dict[str, type[BaseModel]] = {
     "mixed": MixedParams,
 }
 
-#: one-line description of each kind's layout (``plaid env list``)
-LAYOUT: dict[str, str] = {
-    "flat": "flat ground at height 0",
-    "incline": "flat start, then one constant uphill slant of 20-25 degrees per episode",
-    "steps": "flat treads 1.0-1.5 m long, each step up 5-15 cm",
-    "slopes": "continuous ground, its slope changed every 10 cm by up to +-20 deg (max 20)",
-    "gaps": "flat ground 2.0-2.5 m long between gaps 25-30 cm wide and 85-90 cm deep",
-    "mixed": "4-8 m sections of flat, incline, steps, slopes and gaps (their own defaults)",
-}
+
+# ------------------------------------------------------------------ generated descriptions
+def _cm(m: float) -> str:
+    return f"{m * 100:g}"
+
+
+def _summaries(p: dict[str, Any]) -> dict[str, str]:
+    """Each kind's defaults in words (README style), from its parameter models ``p``."""
+    i, st, sl, g, mx = p["incline"], p["steps"], p["slopes"], p["gaps"], p["mixed"]
+    return {
+        "flat": "flat",
+        "incline": f"one slant of {i.angle_min_deg:g}-{i.angle_max_deg:g}° per episode",
+        "steps": f"treads {st.spacing_min:.1f}-{st.spacing_max:.1f} m, steps up "
+                 f"{_cm(st.height_min)}-{_cm(st.height_max)} cm",
+        "slopes": f"slope changes every {_cm(sl.segment)} cm by up to ±{sl.change_deg:g}°, "
+                  f"within ±{sl.max_deg:g}°",
+        "gaps": f"{_cm(g.width_min)}-{_cm(g.width_max)} cm wide, {_cm(g.depth_min)}-"
+                f"{_cm(g.depth_max)} cm deep, {g.spacing_min:.1f}-{g.spacing_max:.1f} m of "
+                "ground between",
+        "mixed": f"{mx.section_min:g}-{mx.section_max:g} m sections of the five others, each "
+                 "with that task's own defaults (`section_params` overrides them per kind)",
+    }
+
+
+def _layouts(p: dict[str, Any]) -> dict[str, str]:
+    """Each kind's layout in one line (``plaid env list``), from its parameter models."""
+    i, st, sl, g, mx = p["incline"], p["steps"], p["slopes"], p["gaps"], p["mixed"]
+    up = "uphill" if i.angle_min_deg >= 0 else "uphill or downhill"
+    return {
+        "flat": "flat ground at height 0",
+        "incline": f"flat start, then one constant {up} slant of {i.angle_min_deg:g}-"
+                   f"{i.angle_max_deg:g} degrees per episode",
+        "steps": f"flat treads {st.spacing_min:.1f}-{st.spacing_max:.1f} m long, each step up "
+                 f"{_cm(st.height_min)}-{_cm(st.height_max)} cm",
+        "slopes": f"continuous ground, its slope changed every {_cm(sl.segment)} cm by up to "
+                  f"+-{sl.change_deg:g} deg (max {sl.max_deg:g})",
+        "gaps": f"flat ground {g.spacing_min:.1f}-{g.spacing_max:.1f} m long between gaps "
+                f"{_cm(g.width_min)}-{_cm(g.width_max)} cm wide and {_cm(g.depth_min)}-"
+                f"{_cm(g.depth_max)} cm deep",
+        "mixed": f"{mx.section_min:g}-{mx.section_max:g} m sections of "
+                 f"{_and(list(dict.fromkeys(mx.kinds)))} (their own defaults)",
+    }
+
+
+def _and(words: list[str]) -> str:
+    return words[0] if len(words) == 1 else ", ".join(words[:-1]) + " and " + words[-1]
+
+
+_DEFAULTS = {k: cls() for k, cls in TERRAINS.items()}
+#: one-line description of each kind's default layout (``plaid env list``)
+LAYOUT: dict[str, str] = _layouts(_DEFAULTS)
+#: each kind's defaults in a few words (the README's terrain table)
+SUMMARY: dict[str, str] = _summaries(_DEFAULTS)
+for _kind, _cls in TERRAINS.items():
+    _cls.__doc__ = f"{(_cls.__doc__ or '').rstrip()}\n\n    Defaults: {SUMMARY[_kind]}.\n"
+if __doc__:  # (python -OO strips docstrings)
+    __doc__ += "".join(f"* {k} - {SUMMARY[k]}\n" for k in TERRAINS)
 
 
 def _unknown_kind(kind: str) -> ConfigError:
@@ -281,9 +322,15 @@ def make_params(kind: str, overrides: dict[str, Any] | None = None) -> BaseModel
 
 
 def describe(kind: str) -> str:
-    """One line describing the layout of terrain ``kind``."""
+    """One line describing the default layout of terrain ``kind``."""
     _params_class(kind)
     return LAYOUT[kind]
+
+
+def summary(kind: str) -> str:
+    """Terrain ``kind``'s defaults in a few words (as the README's terrain table)."""
+    _params_class(kind)
+    return SUMMARY[kind]
 
 
 # --------------------------------------------------------------------------------------

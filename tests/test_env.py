@@ -1,200 +1,25 @@
-"""Contract tests of the simulator over every terrain: model, determinism, observations,
-stability, torque limits, falls, terrain features, reward terms, residual actions and bad
-input."""
+"""The Gymnasium env: the same trajectories as the batched env, the env checker, blind
+features, residual actions and bad input (the batched env itself: test_vec_env.py)."""
 
 from __future__ import annotations
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 import pytest
 
 import plaid_cli.sim  # noqa: F401  (registers env ids)
 from plaid_cli.errors import ConfigError, SimulationError
-from plaid_cli.sim import actions, biped, observations as obs_mod, terrain as terrain_mod
+from plaid_cli.sim import actions, biped, observations as obs_mod
 from plaid_cli.sim.rewards import PRESETS, RewardConfig
 from plaid_cli.sim.tasks import BUILTIN_TASKS, env_id
 from plaid_cli.sim.vec import VecBiped
-
-TASKS = list(BUILTIN_TASKS)
-
-
-def random_actions(rng, n):
-    return rng.uniform(biped.JOINT_LOW, biped.JOINT_HIGH, size=(n, len(biped.JOINTS)))
+from test_vec_env import random_actions
 
 
-def test_model_elements_are_named_and_match_the_table():
-    m = biped.load_model()
-    assert m.nbody == 13 and m.nu == 11 and m.nq == 14
-    for name in biped.BODIES:
-        assert m.body(name).id > 0
-    ids = biped.Ids(m)
-    assert np.allclose(m.actuator_gainprm[ids.actuator, 0], biped.KP)
-    assert np.allclose(-m.actuator_biasprm[ids.actuator, 2], biped.KD)
-    assert np.allclose(m.actuator_forcerange[ids.actuator, 1], biped.TORQUE_LIMIT)
-    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    assert abs(m.opt.timestep * biped.PHYSICS_HZ - 1) < 1e-9
-    assert abs(m.body_subtreemass[m.body("torso").id] - 49.0) < 1e-9  # code's 49 kg
-    for g in range(m.ngeom):
-        assert m.geom(g).name, f"geom {g} has no name"
-
-
-@pytest.mark.parametrize("task", TASKS)
-def test_reset_and_step_are_deterministic_per_seed(task):
-    def run(seed):
-        env = VecBiped(2, task, seed=seed)
-        rng = np.random.default_rng(123)
-        trace = [env.observe()]
-        for _ in range(20):
-            trace.append(env.step(random_actions(rng, 2)).obs)
-        return np.stack(trace), env.heights.copy()
-
-    a, ha = run(5)
-    b, hb = run(5)
-    c, _ = run(6)
-    assert np.array_equal(a, b) and np.array_equal(ha, hb)
-    assert not np.array_equal(a, c)
-
-
-@pytest.mark.parametrize("task", TASKS)
-def test_long_random_rollouts_stay_finite_and_in_bounds(task):
-    env = VecBiped(4, task, seed=1)
-    rng = np.random.default_rng(0)
-    obs = env.reset_all()
-    assert obs.shape == (4, obs_mod.OBS_DIM) and obs.dtype == np.float32
-    episodes = 0
-    for _ in range(300):
-        r = env.step(random_actions(rng, 4))
-        for arr in (r.obs, r.reward, *r.terms.values()):
-            assert np.isfinite(arr).all()
-        assert (r.obs >= obs_mod.LOW - 1e-6).all() and (r.obs <= obs_mod.HIGH + 1e-6).all()
-        assert ((r.reward >= 0) & (r.reward <= 1 + 1e-9)).all()
-        assert not r.unstable.any()
-        episodes += len(r.episodes)
-    assert episodes > 0  # random PD targets make it fall, and it is reset
-
-
-def test_torque_never_exceeds_its_limit_at_any_substep():
-    m = biped.load_model()
-    terrain_mod.generate("steps", None, np.random.default_rng(0)).apply(m)
-    d = mujoco.MjData(m)
-    ids = biped.Ids(m)
-    mujoco.mj_forward(m, d)
-    rng = np.random.default_rng(0)
-    peak = np.zeros(len(biped.JOINTS))
-    for _ in range(60):
-        # bang-bang targets at the joint limits ask for far more than the limits
-        d.ctrl[ids.actuator] = np.where(rng.random(11) < 0.5, biped.JOINT_LOW, biped.JOINT_HIGH)
-        for _ in range(biped.SUBSTEPS):
-            mujoco.mj_step(m, d)
-            f = np.abs(d.actuator_force[ids.actuator])
-            assert (f <= biped.TORQUE_LIMIT + 1e-9).all()
-            peak = np.maximum(peak, f)
-    # the limits were actually reached (the test would pass vacuously otherwise)
-    assert (peak >= biped.TORQUE_LIMIT - 1e-6).sum() >= 6
-
-
-def test_unactuated_biped_falls_and_the_episode_ends():
-    env = VecBiped(1, "flat", seed=0, autoreset=False)
-    m = env.models[0]
-    m.actuator_gainprm[:, 0] = 0.0
-    m.actuator_biasprm[:, :3] = 0.0
-    env.reset_all()
-    for step in range(150):
-        r = env.step(np.zeros((1, 11)))
-        if r.terminated[0]:
-            break
-    assert r.terminated[0] and r.fall[0] and not r.unstable[0]
-    assert r.reward[0] == 0.0
-    assert step < 90  # a limp 49 kg body hits the ground within 3 s
-
-
-def test_time_limit_truncates():
-    env = VecBiped(1, "flat", seed=0, max_steps=5, autoreset=False)
-    env.reset_all()
-    hold = np.clip(env._ctrl.copy(), biped.JOINT_LOW, biped.JOINT_HIGH)
-    for _ in range(5):
-        r = env.step(hold)
-    assert r.truncated[0] or r.terminated[0]
-    if not r.terminated[0]:
-        assert r.truncated[0] and env.steps[0] == 5
-
-
-def test_initial_state_comes_from_the_clip():
-    env = VecBiped(3, "flat", seed=4)
-    q = env._qpos
-    s = env.clip.sample(env.clip_t0)
-    assert np.allclose(q[:, env.ids.joint_qpos], s.joints)
-    assert len(set(np.round(env.clip_t0, 6))) == 3  # random phases
-    # feet on the ground: nothing penetrates by more than a few millimetres
-    for i in range(3):
-        d = env.batch.get_data(i)
-        mujoco.mj_forward(env.models[i], d)
-        assert all(d.contact[k].dist > -0.005 for k in range(d.ncon))
-
-
-def test_body_velocities_match_mujoco():
-    env = VecBiped(1, "flat", seed=2)
-    rng = np.random.default_rng(1)
-    for _ in range(5):
-        env.step(random_actions(rng, 1) * 0.3)
-    ours = env._body_velocities()[0]
-    d = env.batch.get_data(0)
-    m = env.models[0]
-    mujoco.mj_forward(m, d)
-    res = np.zeros(6)
-    for k, b in enumerate(env.ids.body):
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, int(b), res, 0)
-        assert np.allclose(ours[k], res[[3, 5]], atol=1e-6)
-        assert abs(res[4]) < 1e-9  # planar: no lateral velocity
-
-
-def test_terrain_features_on_a_hand_made_layout():
-    env = VecBiped(1, "flat", seed=0)
-    # a 0.3 m step up at x = 1.0 and a 0.5 m deep pit from 2.0 to 2.5
-    h = np.zeros(terrain_mod.NCOL)
-    g = terrain_mod.GRID
-    h[g >= 1.0] = 0.3
-    h[(g >= 2.0) & (g < 2.5)] = -0.5
-    env.heights[0] = h
-    obs = env.observe()[0]
-    feat = obs[obs_mod.group_slices()["terrain"]]
-    xs = env._qpos[0, 0] + obs_mod.TERRAIN_OFFSETS
-    expected = np.interp(xs, g, h) - np.interp(env._qpos[0, 0], g, h)
-    assert np.allclose(feat, expected, atol=1e-6)
-    # by hand: 0.5 m behind to 3 m ahead, so the last samples see the pit edge then 0.3
-    assert feat[0] == pytest.approx(0.0, abs=1e-6)
-    assert feat[-1] == pytest.approx(0.3, abs=1e-6)
-    assert feat.min() == pytest.approx(-0.5, abs=1e-6)
-    assert obs[0] == pytest.approx(env._qpos[0, 1] + biped.PELVIS_Z0, abs=1e-5)
-
-
-@pytest.mark.parametrize("preset", list(PRESETS))
-def test_reward_total_is_the_weighted_sum_of_its_terms(preset):
-    cfg = RewardConfig(preset=preset)
-    env = VecBiped(4, "slopes", reward=cfg, seed=3)
-    w = cfg.resolved_weights()
-    assert abs(sum(w.values()) - 1) < 1e-12 and set(w) == set(PRESETS[preset])
-    rng = np.random.default_rng(0)
-    for _ in range(30):
-        r = env.step(env._ctrl + 0.05 * rng.standard_normal((4, 11)))
-        assert set(r.terms) == set(w)
-        for t in r.terms.values():
-            assert ((t >= 0) & (t <= 1)).all()
-        total = sum(w[k] * r.terms[k] for k in w)
-        alive = ~r.terminated
-        assert np.allclose(r.reward[alive], total[alive])
-        assert (r.reward[r.terminated] == 0).all()
-
-
-def test_reward_weights_override():
-    cfg = RewardConfig(weights={"velocity": 0.0, "pose": 1.0, "joint_velocity": 0.0, "torque": 0.0})
-    env = VecBiped(2, "flat", reward=cfg, seed=0)
-    r = env.step(env._ctrl.copy())
-    alive = ~r.terminated
-    assert np.allclose(r.reward[alive], r.terms["pose"][alive])
-    with pytest.raises(ValueError):
-        RewardConfig(weights={"nope": 1.0})
+def test_every_builtin_task_has_a_registered_id():
+    for name, spec in BUILTIN_TASKS.items():
+        env = gym.make(env_id(spec.terrain))
+        assert env.unwrapped.task.name == name
 
 
 @pytest.mark.parametrize("task", ["flat", "gaps"])
@@ -227,19 +52,19 @@ def test_gymnasium_env_checker_and_blind_features():
 
 
 def test_bad_input_gets_clear_errors():
-    with pytest.raises(ConfigError, match="unknown task 'gapz'.*gaps"):
-        VecBiped(1, "gapz")
     with pytest.raises(ConfigError, match="width_min"):
         gym.make(env_id("gaps"), terrain_params={"width_min": -1.0})
-    env = VecBiped(2, "flat")
-    with pytest.raises(SimulationError, match=r"shape \(3,\).*\(2, 11\)"):
-        env.step(np.zeros(3))
-    bad = np.zeros((2, 11))
-    bad[1, 4] = np.nan
-    with pytest.raises(SimulationError, match="NaN"):
-        env.step(bad)
     with pytest.raises(ConfigError, match="feature group"):
         gym.make(env_id("flat"), features=("character", "lidar"))
+
+
+def test_info_reports_the_position_and_the_reward_terms():
+    env = gym.make(env_id("flat"), features=("character",)).unwrapped
+    env.reset(seed=0)
+    _, r, _, _, info = env.step(env.targets)
+    assert 0 < info["x"] < 0.1  # one 1/30 s step forward at about 1 m/s
+    w = RewardConfig().resolved_weights()  # the paper preset, the default
+    assert r == pytest.approx(sum(w[k] * info["reward_terms"][k] for k in w))
 
 
 # ------------------------------------------------------------------ residual actions
@@ -255,14 +80,14 @@ def test_residual_env_spaces_and_bounds():
     assert env.observation_space.shape == (obs_mod.OBS_DIM,)
     env.action_space.seed(0)
     obs, _ = env.reset(seed=3)
-    ctrl = env.unwrapped._vec._ctrl
     episodes = 0
     for _ in range(120):
         # beyond the box on purpose: targets are clipped to the joint limits, not refused
         a = 1.5 * env.action_space.sample()
         obs, r, term, trunc, _ = env.step(a)
         assert env.observation_space.contains(obs) and 0 <= r <= 1
-        assert (ctrl[0] >= biped.JOINT_LOW).all() and (ctrl[0] <= biped.JOINT_HIGH).all()
+        ctrl = env.unwrapped.targets
+        assert (ctrl >= biped.JOINT_LOW).all() and (ctrl <= biped.JOINT_HIGH).all()
         if term or trunc:
             episodes += 1
             obs, _ = env.reset()
@@ -315,9 +140,9 @@ def test_residual_zero_action_applies_exactly_the_targets_of_a_zero_network_poli
     u = env.unwrapped
     seen = []
     for _ in range(90):  # several episodes: the clip alone falls within about a second
-        expected = np.clip(ac.act(u._obs[None])[0], biped.JOINT_LOW, biped.JOINT_HIGH)
+        expected = np.clip(ac.act(u.full_obs[None])[0], biped.JOINT_LOW, biped.JOINT_HIGH)
         _, _, term, trunc, _ = env.step(np.zeros(11, dtype=np.float32))
-        assert np.array_equal(u._vec._ctrl[0], expected)
+        assert np.array_equal(u.targets, expected)
         seen.append(expected)
         if term or trunc:
             env.reset()
@@ -340,13 +165,13 @@ def test_residual_action_is_what_the_actor_network_adds_to_the_prior():
     env.reset(seed=0)
     u = env.unwrapped
     for _ in range(30):
-        o = torch.as_tensor(u._obs[None])
+        o = torch.as_tensor(u.full_obs[None])
         with torch.no_grad():
             net = ac.actor(*ac._inputs(o))[0].numpy()
         assert np.abs(net).max() > 0.01  # not the zero-action case again
-        expected = np.clip(ac.act(u._obs[None])[0], biped.JOINT_LOW, biped.JOINT_HIGH)
+        expected = np.clip(ac.act(u.full_obs[None])[0], biped.JOINT_LOW, biped.JOINT_HIGH)
         _, _, term, trunc, _ = env.step(net)
-        assert np.array_equal(u._vec._ctrl[0], expected)
+        assert np.array_equal(u.targets, expected)
         if term or trunc:
             env.reset()
 
@@ -360,7 +185,7 @@ def test_residual_scale_multiplies_the_offset():
         out = []
         for x in action:
             env.step(x)
-            out.append(env.unwrapped._vec._ctrl[0].copy())
+            out.append(env.unwrapped.targets)
         return np.array(out)
 
     assert np.array_equal(targets(0.5, a), targets(1.0, a * 0.5))

@@ -69,7 +69,6 @@ def evaluate(
     joint_err = np.zeros(episodes)
     fell = np.zeros(episodes, dtype=bool)
     distance = np.zeros(episodes)
-    ji = env.ids.joint_qpos
     frames = []
     old = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -78,11 +77,11 @@ def evaluate(
             r = env.step(policy.act(obs))
             obs = r.obs
             ref = env.ref.at(env.clip.phase(env.clip_time()), ("joints",))["joints"]
-            err = np.abs(env._qpos[:, ji] - ref).mean(1)
+            err = np.abs(env.joint_angles - ref).mean(1)
             total += np.where(alive, r.reward, 0.0)
             joint_err += np.where(alive, err, 0.0)
             survived += alive
-            distance = np.where(alive, env._qpos[:, 0], distance)
+            distance = np.where(alive, env.root_x, distance)
             fell |= alive & r.terminated
             if record is not None and alive[record]:
                 frames.append((*env.geom_frames(record), env.heights[record].copy()))

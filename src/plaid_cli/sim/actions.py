@@ -34,8 +34,8 @@ from . import biped, observations as obs_mod
 JOINT_MID = (biped.JOINT_LOW + biped.JOINT_HIGH) / 2
 JOINT_HALF = (biped.JOINT_HIGH - biped.JOINT_LOW) / 2
 #: where the clip phase is in an observation (the full layout, or character features)
-PHASE_SIN = obs_mod.GROUP_NAMES["character"].index("phase.sin")
-PHASE_COS = obs_mod.GROUP_NAMES["character"].index("phase.cos")
+PHASE_SIN = obs_mod.INDEX["phase.sin"]
+PHASE_COS = obs_mod.INDEX["phase.cos"]
 
 
 def prior_table() -> np.ndarray:

@@ -25,7 +25,8 @@ JOINTS = (
     "shoulder_l", "elbow_l",
     "neck",
 )
-#: the planar root's three degrees of freedom (qpos[0:3]): forward x, height z, pitch
+#: the planar root's three degrees of freedom: forward x, height z, pitch (read them
+#: through ``Ids.root_x`` / ``root_z`` / ``root_pitch``, not by position)
 ROOT_JOINTS = ("rootx", "rootz", "rooty")
 #: all 12 bodies; "torso" is the root
 BODIES = (
@@ -68,13 +69,21 @@ def load_model() -> mujoco.MjModel:
 
 
 class Ids:
-    """Indices of the named elements of a compiled model, looked up once by name."""
+    """Indices of the named elements of a compiled model, looked up once by name.
+
+    ``root_x``, ``root_z`` and ``root_pitch`` are the qpos indices of the root's forward
+    position, height (the pelvis's offset from ``PELVIS_Z0``) and pitch; ``root_vx``,
+    ``root_vz`` and ``root_vpitch`` the qvel indices of their velocities. ``root_qpos`` /
+    ``root_dof`` hold the same three indices as arrays, in ``ROOT_JOINTS`` order.
+    """
 
     def __init__(self, model: mujoco.MjModel):
         self.joint_qpos = np.array([model.joint(j).qposadr[0] for j in JOINTS])
         self.joint_dof = np.array([model.joint(j).dofadr[0] for j in JOINTS])
         self.root_qpos = np.array([model.joint(j).qposadr[0] for j in ROOT_JOINTS])
         self.root_dof = np.array([model.joint(j).dofadr[0] for j in ROOT_JOINTS])
+        self.root_x, self.root_z, self.root_pitch = (int(i) for i in self.root_qpos)
+        self.root_vx, self.root_vz, self.root_vpitch = (int(i) for i in self.root_dof)
         self.actuator = np.array([model.actuator(j).id for j in JOINTS])
         self.body = np.array([model.body(b).id for b in BODIES])
         self.feet = np.array([model.body(b).id for b in FEET])

@@ -110,6 +110,18 @@ class BipedEnv(gym.Env):
         #: read its phase, as a policy with the reference prior does
         self._obs = self._vec.observe()[0]
 
+    @property
+    def full_obs(self) -> np.ndarray:
+        """The full observation (every feature group, ``OBS_DIM`` numbers) the next action
+        answers; ``reset``/``step`` return its ``features`` entries only."""
+        return self._obs.copy()
+
+    @property
+    def targets(self) -> np.ndarray:
+        """The PD targets (rad, one per joint) the last action applied, clipped to the
+        joint limits."""
+        return self._vec.targets[0]
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
@@ -142,7 +154,7 @@ class BipedEnv(gym.Env):
             "reward_terms": {k: float(v[0]) for k, v in r.terms.items()},
             "fall": bool(r.fall[0]),
             "unstable": bool(r.unstable[0]),
-            "x": float(self._vec._qpos[0, 0]),
+            "x": float(self._vec.root_x[0]),
         }
         return (
             r.obs[0, self._index], float(r.reward[0]), bool(r.terminated[0]),
@@ -157,12 +169,10 @@ class BipedEnv(gym.Env):
         if self._renderer is None:
             self._renderer = SideViewRenderer(self._vec.models[0])
         xpos, xmat = self._vec.geom_frames(0)
-        q = self._vec._qpos[0]
         from .terrain import GRID
 
-        return self._renderer.frame(
-            xpos, xmat, GRID, self._vec.heights[0], focus=(float(q[0]), float(q[1]) + 0.6)
-        )
+        focus = (float(self._vec.root_x[0]), float(self._vec.root_z[0]) + 0.6)
+        return self._renderer.frame(xpos, xmat, GRID, self._vec.heights[0], focus=focus)
 
 
 def register_envs() -> None:

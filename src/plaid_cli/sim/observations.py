@@ -20,12 +20,15 @@ phase.sin/cos         2      sin/cos(2 pi phase) of the reference clip   [-1, 1]
 ``terrain`` (50 numbers): ground heights at 50 points equally spaced from 0.5 m behind to
 3 m ahead of the pelvis, minus the ground height under the pelvis; bounds [-4, 4] m.
 
-Values are clipped into their bounds (documented above, enforced by ``LOW``/``HIGH``) so
-that an exploding simulation cannot feed a network numbers it has never seen; such a
-simulation is also terminated as unstable by the env.
+The table above is ``FEATURES``, which ``LOW``, ``HIGH``, ``SLICES`` and the group sizes
+come from (tests/test_observations.py checks this text against it). Values are clipped
+into their bounds so that an exploding simulation cannot feed a network numbers it has
+never seen; such a simulation is also terminated as unstable by the env.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,42 +42,58 @@ TERRAIN_AHEAD = 3.0  # m ahead of the pelvis, last sample
 TERRAIN_OFFSETS = np.linspace(-TERRAIN_BEHIND, TERRAIN_AHEAD, N_TERRAIN)
 
 
-def _character_names() -> list[str]:
-    names = ["root_height"]
-    names += [f"body_pos.{b}.{c}" for b in BODIES for c in "xz"]
-    names += [f"body_vel.{b}.{c}" for b in BODIES for c in "xz"]
-    names += ["phase.sin", "phase.cos"]
-    return names
+@dataclass(frozen=True)
+class Feature:
+    """One run of entries of the observation: its group, entry names and bound."""
+
+    name: str
+    group: str
+    names: tuple[str, ...]
+    #: values are clipped into [-bound, bound]
+    bound: float
 
 
-GROUP_NAMES: dict[str, list[str]] = {
-    "character": _character_names(),
-    "terrain": [f"terrain.{o:+.3f}" for o in TERRAIN_OFFSETS],
-}
+#: the feature table: every entry of the full observation, in order (groups contiguous,
+#: in GROUP_ORDER). The layout, the bounds and every slice below come from it.
+FEATURES: tuple[Feature, ...] = (
+    Feature("root_height", "character", ("root_height",), 3.0),
+    Feature("body_pos", "character", tuple(f"body_pos.{b}.{c}" for b in BODIES for c in "xz"),
+            2.0),
+    Feature("body_vel", "character", tuple(f"body_vel.{b}.{c}" for b in BODIES for c in "xz"),
+            20.0),
+    Feature("phase", "character", ("phase.sin", "phase.cos"), 1.0),
+    Feature("terrain", "terrain", tuple(f"terrain.{o:+.3f}" for o in TERRAIN_OFFSETS), 4.0),
+)
 GROUP_ORDER = ("character", "terrain")
+GROUP_NAMES: dict[str, list[str]] = {
+    g: [n for f in FEATURES if f.group == g for n in f.names] for g in GROUP_ORDER
+}
 GROUP_SIZE = {g: len(n) for g, n in GROUP_NAMES.items()}
 N_CHARACTER = GROUP_SIZE["character"]
 OBS_DIM = sum(GROUP_SIZE.values())
+#: entry name -> its index in the full observation
+INDEX: dict[str, int] = {n: i for i, n in enumerate(n for f in FEATURES for n in f.names)}
 
 
-def _bounds() -> tuple[np.ndarray, np.ndarray]:
-    nb = len(BODIES)
-    hi_c = np.concatenate([[3.0], np.full(2 * nb, 2.0), np.full(2 * nb, 20.0), [1.0, 1.0]])
-    hi_t = np.full(N_TERRAIN, 4.0)
-    hi = np.concatenate([hi_c, hi_t])
-    return -hi, hi
+def _consecutive(lengths: dict[str, int]) -> dict[str, slice]:
+    """Slices of runs of the given lengths laid end to end, in the dict's order."""
+    out, start = {}, 0
+    for key, n in lengths.items():
+        out[key] = slice(start, start + n)
+        start += n
+    return out
 
 
-LOW, HIGH = _bounds()
+#: feature name (``root_height``, ``body_pos``, ``body_vel``, ``phase``, ``terrain``) ->
+#: its slice of the full observation
+SLICES: dict[str, slice] = _consecutive({f.name: len(f.names) for f in FEATURES})
+HIGH = np.concatenate([np.full(len(f.names), f.bound) for f in FEATURES])
+LOW = -HIGH
 
 
 def group_slices() -> dict[str, slice]:
     """Slice of each group in the full observation."""
-    out, start = {}, 0
-    for g in GROUP_ORDER:
-        out[g] = slice(start, start + GROUP_SIZE[g])
-        start += GROUP_SIZE[g]
-    return out
+    return _consecutive({g: GROUP_SIZE[g] for g in GROUP_ORDER})
 
 
 def check_groups(groups) -> tuple[str, ...]:

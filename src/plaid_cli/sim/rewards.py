@@ -73,7 +73,7 @@ class RewardConfig(BaseModel):
                 )
             if any(w < 0 for w in self.weights.values()):
                 raise ValueError("reward weights must be >= 0")
-            if sum(self.resolved_weights().values()) <= 0:
+            if sum({**PRESETS[self.preset], **self.weights}.values()) <= 0:
                 raise ValueError("reward weights must not all be 0")
         return self
 

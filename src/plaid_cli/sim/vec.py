@@ -187,13 +187,14 @@ class VecBiped:
             self.heights[i] = ter.heights
             self.clip_t0[i] = rng.uniform(0.0, self.clip.duration) if self.random_init else 0.0
         s = self.clip.sample(self.clip_t0[ids])
-        q[ids, 0] = 0.0
-        q[ids, 1] = s.root_z - biped.PELVIS_Z0  # flat start zone: ground at z = 0
-        q[ids, 2] = s.root_pitch
+        r = self.ids
+        q[ids, r.root_x] = 0.0
+        q[ids, r.root_z] = s.root_z - biped.PELVIS_Z0  # flat start zone: ground at z = 0
+        q[ids, r.root_pitch] = s.root_pitch
         q[np.ix_(ids, ji)] = s.joints
-        v[ids, 0] = s.root_vx
-        v[ids, 1] = s.root_vz
-        v[ids, 2] = s.root_vpitch
+        v[ids, r.root_vx] = s.root_vx
+        v[ids, r.root_vz] = s.root_vz
+        v[ids, r.root_vpitch] = s.root_vpitch
         v[np.ix_(ids, jd)] = s.joint_vel
         self._ctrl[ids] = np.clip(s.joints, self.action_low, self.action_high)
         b.forward(ids, stage=_VEL_STAGE)
@@ -238,9 +239,10 @@ class VecBiped:
         terminated = fall | unstable
         reward = np.where(terminated, 0.0, reward)
         self.ep_return += reward
+        root_x = q[:, self.ids.root_x]
         truncated = ~terminated & (
             (self.steps >= self.max_steps)
-            | (q[:, 0] > terrain_mod.X_MAX - TERRAIN_END_MARGIN)
+            | (root_x > terrain_mod.X_MAX - TERRAIN_END_MARGIN)
         )
         res = StepResult(obs, reward, terminated, truncated, terms, fall, unstable)
         done = terminated | truncated
@@ -256,7 +258,7 @@ class VecBiped:
                         "length": int(self.steps[i]),
                         "max_steps": self.max_steps,
                         # every episode starts at x = 0
-                        "distance": float(q[i, 0]) if not unstable[i] else 0.0,
+                        "distance": float(root_x[i]) if not unstable[i] else 0.0,
                         "fall": bool(fall[i]),
                         "unstable": bool(unstable[i]),
                     }
@@ -293,8 +295,8 @@ class VecBiped:
         r = slice(None) if rows is None else rows
         q = self._qpos[r]
         n = q.shape[0]
-        root_x = q[:, 0]
-        pelvis_z = q[:, 1] + biped.PELVIS_Z0
+        root_x = q[:, self.ids.root_x]
+        pelvis_z = q[:, self.ids.root_z] + biped.PELVIS_Z0
         heights = self.heights[r]
         pos = self._xipos[r][:, self.ids.body][..., [0, 2]]
         pos[..., 0] -= root_x[:, None]
@@ -303,12 +305,13 @@ class VecBiped:
         ph = 2.0 * np.pi * self.clip.phase(self.clip_time()[r])
         out = np.empty((n, obs_mod.OBS_DIM))
         under, ahead = obs_mod.terrain_features(heights, terrain_mod.X_MIN, terrain_mod.DX, root_x)
-        out[:, 0] = pelvis_z - under
-        out[:, 1:25] = pos.reshape(n, -1)
-        out[:, 25:49] = vel.reshape(n, -1)
-        out[:, 49] = np.sin(ph)
-        out[:, 50] = np.cos(ph)
-        out[:, obs_mod.N_CHARACTER:] = ahead
+        at, sl = obs_mod.INDEX, obs_mod.SLICES
+        out[:, at["root_height"]] = pelvis_z - under
+        out[:, sl["body_pos"]] = pos.reshape(n, -1)
+        out[:, sl["body_vel"]] = vel.reshape(n, -1)
+        out[:, at["phase.sin"]] = np.sin(ph)
+        out[:, at["phase.cos"]] = np.cos(ph)
+        out[:, sl["terrain"]] = ahead
         if not np.isfinite(out).all():  # an exploded simulation; it is terminated
             np.nan_to_num(out, copy=False)
         np.clip(out, obs_mod.LOW, obs_mod.HIGH, out=out)
@@ -316,27 +319,57 @@ class VecBiped:
 
     # ----------------------------------------------------------------- reward
     def _reward(self, bvel: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        q, v = self._qpos, self._qvel
-        ji, jd = self.ids.joint_qpos, self.ids.joint_dof
+        q, v, ids = self._qpos, self._qvel, self.ids
+        ji, jd = ids.joint_qpos, ids.joint_dof
         r = self.ref.at(self.clip.phase(self.clip_time()), self._ref_keys)
         com_vel = self._com_weights @ bvel  # (n, 2): mass-weighted mean of body velocities
         x = rewards.RewardInputs(
-            pitch=q[:, 2], joints=q[:, ji], pitch_vel=v[:, 2], joint_vel=v[:, jd],
+            pitch=q[:, ids.root_pitch], joints=q[:, ji], pitch_vel=v[:, ids.root_vpitch],
+            joint_vel=v[:, jd],
             ref_pitch=r["root_pitch"], ref_joints=r["joints"],
             ref_pitch_vel=r["root_vpitch"], ref_joint_vel=r["joint_vel"],
             com_vel=com_vel, torque=self._force,
         )
         if self.reward_cfg.preset == "terrainrl":
             x.ref_com_vel = r["com_vel"]
-            pelvis = np.stack([q[:, 0], q[:, 1] + biped.PELVIS_Z0], axis=1)
+            root_x, pelvis_z = q[:, ids.root_x], q[:, ids.root_z] + biped.PELVIS_Z0
+            pelvis = np.stack([root_x, pelvis_z], axis=1)
             # foot frame origins (the ankles) relative to the pelvis, as the reference's
-            x.feet = self._xpos[:, self.ids.feet][..., [0, 2]] - pelvis[:, None, :]
+            x.feet = self._xpos[:, ids.feet][..., [0, 2]] - pelvis[:, None, :]
             x.ref_feet = r["end_effector"]
             under = obs_mod.ground_heights(
-                self.heights, terrain_mod.X_MIN, terrain_mod.DX, q[:, :1])[:, 0]
-            x.root_height = q[:, 1] + biped.PELVIS_Z0 - under
+                self.heights, terrain_mod.X_MIN, terrain_mod.DX, root_x[:, None])[:, 0]
+            x.root_height = pelvis_z - under
             x.ref_root_height = r["root_z"]
         return rewards.compute(self.reward_cfg, x)
+
+    # ------------------------------------------------------------------ state
+    # Read-only copies of the simulated state, for callers outside the env (evaluation,
+    # playback, tests); the env's own arithmetic reads MuJoCo's bound arrays directly.
+    @property
+    def root_x(self) -> np.ndarray:
+        """(n,) forward position of each root (the pelvis), m; every episode starts at 0."""
+        return self._qpos[:, self.ids.root_x].copy()
+
+    @property
+    def root_z(self) -> np.ndarray:
+        """(n,) the root's height coordinate, m: the pelvis height minus ``PELVIS_Z0``."""
+        return self._qpos[:, self.ids.root_z].copy()
+
+    @property
+    def root_vx(self) -> np.ndarray:
+        """(n,) forward velocity of each root, m/s."""
+        return self._qvel[:, self.ids.root_vx].copy()
+
+    @property
+    def joint_angles(self) -> np.ndarray:
+        """(n, 11) joint angles in ``biped.JOINTS`` order, rad."""
+        return self._qpos[:, self.ids.joint_qpos]
+
+    @property
+    def targets(self) -> np.ndarray:
+        """(n, 11) the PD targets being applied (the last actions, clipped), rad."""
+        return self._ctrl.copy()
 
     # ------------------------------------------------------------------ misc
     def geom_frames(self, i: int) -> tuple[np.ndarray, np.ndarray]:

@@ -3,6 +3,8 @@ records its lineage; bad requests are clear errors."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 import torch
 
@@ -103,18 +105,42 @@ def test_small_init_option_is_close_but_not_exact():
     assert all(0 < w.abs().max() <= 0.05 for w in connecting_weights(new))
 
 
-def test_manifest_records_parent_and_injected_features(tmp_path):
+def test_inject_file_records_its_source_as_parent_and_the_injected_features(tmp_path):
+    from plaid_cli.runner.steps import inject_file
+
     old = trained_like_blind()
-    m_old = artifact.save_policy(tmp_path / "blind.pt", old, tasks=["flat"])
-    new = inject(old, ["terrain"])
-    artifact.save_policy(tmp_path / "sighted.pt", new, tasks=["flat"],
-                             lineage={"parents": [m_old["sha256"]], "injected": ["terrain"]})
-    loaded, m2 = artifact.load_policy(tmp_path / "sighted.pt")
-    assert m2["lineage"]["parents"] == [m_old["sha256"]]
-    assert m2["lineage"]["injected"] == ["terrain"] and m2["network"]["features"] == [
-        "character", "terrain"]
+    src = tmp_path / "blind.pt"
+    artifact.save_policy(src, old, tasks=["flat"], learner="ppo", samples=1234,
+                         lineage={"step": "learn-flat"})
+    source_hash = artifact.read_manifest(src)["sha256"]  # the source's own name, from disk
+    out = tmp_path / "sighted.pt"
+    written, source = inject_file(src, out, ["terrain"], lineage={"step": "inject-terrain"})
+    assert source["sha256"] == source_hash
+    loaded, m = artifact.load_policy(out)
+    assert m == written and m["sha256"] != source_hash
+    assert m["lineage"]["parents"] == [source_hash]
+    assert m["lineage"]["injected"] == ["terrain"] and m["lineage"]["step"] == "inject-terrain"
+    assert m["network"]["features"] == ["character", "terrain"]
+    # what it was trained on carries over; the function is the source's
+    assert (m["tasks"], m["learner"], m["samples"]) == (["flat"], "ppo", 1234)
     o = obs_batch()
     assert torch.equal(loaded.mean(o), old.mean(o))
+
+
+def test_injecting_into_an_old_format_file_names_it_by_its_hash(tmp_path):
+    from pathlib import Path
+
+    from plaid_cli.runner.steps import inject_file
+
+    shipped = Path(__file__).resolve().parents[1] / "models" / "flat.pt"
+    if not shipped.exists():
+        pytest.skip("models/flat.pt is not in this checkout")
+    raw = torch.load(shipped, map_location="cpu", weights_only=True)
+    on_disk = json.loads(raw["manifest"])["sha256"]  # format 1, migrated when read
+    m, _ = inject_file(shipped, tmp_path / "sighted.pt", ["terrain"])
+    assert m["lineage"]["parents"] == [on_disk] and m["lineage"]["injected"] == ["terrain"]
+    assert artifact.read_manifest(tmp_path / "sighted.pt")["format_version"] == \
+        artifact.FORMAT_VERSION
 
 
 def test_refusals():

@@ -14,13 +14,14 @@ from plaid_cli.sim import observations as obs_mod
 from plaid_cli.sim.reference import reference_character, walk_clip
 
 SMALL = dict(hidden=(32, 16))
+SIN, COS = obs_mod.INDEX["phase.sin"], obs_mod.INDEX["phase.cos"]
 
 
 def full_obs(n=7, seed=0):
     g = torch.Generator().manual_seed(seed)
     o = torch.randn(n, obs_mod.OBS_DIM, generator=g)
     ph = torch.rand(n, generator=g) * 2 * math.pi
-    o[:, 49], o[:, 50] = torch.sin(ph), torch.cos(ph)
+    o[:, SIN], o[:, COS] = torch.sin(ph), torch.cos(ph)
     return o
 
 
@@ -86,7 +87,7 @@ def test_reference_prior_is_the_clip_pose_at_the_observed_phase():
     with torch.no_grad():
         ac.actor.out.weight.zero_()
     o = full_obs(5)
-    phase = (torch.atan2(o[:, 49], o[:, 50]) / (2 * math.pi)) % 1.0
+    phase = (torch.atan2(o[:, SIN], o[:, COS]) / (2 * math.pi)) % 1.0
     pose = reference_character(walk_clip()).at(phase.numpy(), ("joints",))["joints"]
     assert np.allclose(ac.to_env(ac.mean(o)).detach().numpy(), pose, atol=2e-3)
     none = ActorCritic(NetworkSpec(action_prior="none", **SMALL))
@@ -96,10 +97,27 @@ def test_reference_prior_is_the_clip_pose_at_the_observed_phase():
 
 
 def test_act_returns_radians_within_a_sane_range_and_std_is_state_independent():
+    from plaid_cli.sim import biped
+
     ac = ActorCritic(NetworkSpec(**SMALL))
-    a = ac.act(full_obs().numpy())
-    assert a.shape == (7, 11) and a.dtype == np.float64
+    o = full_obs(64)
+    a = ac.act(o.numpy())
+    assert a.shape == (64, 11) and a.dtype == np.float64
+    # a fresh policy's PD targets are the clip's pose at the observed phase plus offsets of
+    # a few hundredths of a half range: radians inside the joint limits, not normalised
+    # units, not the joints' mid range
+    assert (a >= biped.JOINT_LOW - 0.05).all() and (a <= biped.JOINT_HIGH + 0.05).all()
+    phase = (torch.atan2(o[:, SIN], o[:, COS]) / (2 * math.pi)) % 1.0
+    pose = reference_character(walk_clip()).at(phase.numpy(), ("joints",))["joints"]
+    assert np.abs(a - pose).max() < 0.1
+    assert np.ptp(a, axis=0).max() > 0.5  # it follows the phase
+    # exploration: the same std for every observation, 0.2 normalised units
     assert torch.allclose(ac.std(), torch.full((11,), 0.2))
+    torch.manual_seed(0)
+    noisy = np.stack([ac.act(o[:1].numpy(), deterministic=False)[0] for _ in range(2000)])
+    half = (biped.JOINT_HIGH - biped.JOINT_LOW) / 2
+    assert np.allclose(noisy.std(0) / half, 0.2, rtol=0.1)
+    assert np.allclose(noisy.mean(0), a[0], atol=0.05 * half.max())
 
 
 def test_unknown_features_are_refused():

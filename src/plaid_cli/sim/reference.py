@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -242,6 +243,34 @@ def load_terrainrl_clip(path: str | Path) -> Clip:
     be 0); all others must be positive. Any problem raises :class:`ConfigError`.
     """
     path = Path(path)
+    doc = _read_json_object(path)
+    for key in ("Loop", "Frames"):
+        if key not in doc:
+            raise _bad(path, f'the key "{key}" is missing')
+    loop_field = doc["Loop"]
+    if isinstance(loop_field, bool):
+        loop = loop_field
+    elif loop_field in ("wrap", "none"):
+        loop = loop_field == "wrap"
+    else:
+        raise _bad(path, f'"Loop" must be true or false, not {loop_field!r}')
+    rows = _terrainrl_rows(path, doc["Frames"])
+    qw, qz = rows[:, 4], rows[:, 7]
+    pitch = 2.0 * np.arctan2(qz, qw)
+    pitch = np.mod(pitch + np.pi, 2 * np.pi) - np.pi  # q and -q are the same rotation
+    return Clip(
+        frame_dt=rows[:, 0],
+        joints=rows[:, 8:],
+        root_x=rows[:, 1],
+        root_z=rows[:, 2],
+        root_pitch=pitch,
+        loop=loop,
+        name=path.stem,
+    )
+
+
+def _read_json_object(path: Path) -> dict:
+    """The JSON object in ``path``, or a ConfigError naming the file and the problem."""
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
@@ -253,17 +282,11 @@ def load_terrainrl_clip(path: str | Path) -> Clip:
         raise _bad(path, f"is not valid JSON ({exc.msg} at {where})") from None
     if not isinstance(doc, dict):
         raise _bad(path, "the top level is not a JSON object")
-    for key in ("Loop", "Frames"):
-        if key not in doc:
-            raise _bad(path, f'the key "{key}" is missing')
-    loop_field = doc["Loop"]
-    if isinstance(loop_field, bool):
-        loop = loop_field
-    elif loop_field in ("wrap", "none"):
-        loop = loop_field == "wrap"
-    else:
-        raise _bad(path, f'"Loop" must be true or false, not {loop_field!r}')
-    frames = doc["Frames"]
+    return doc
+
+
+def _terrainrl_rows(path: Path, frames: Any) -> np.ndarray:
+    """The ``"Frames"`` of a TerrainRLSim motion as a checked (F, TERRAINRL_ROW) array."""
     if not isinstance(frames, list) or len(frames) < 2:
         raise _bad(path, '"Frames" must be a list of at least 2 frames')
     rows = np.empty((len(frames), TERRAINRL_ROW))
@@ -283,18 +306,7 @@ def load_terrainrl_clip(path: str | Path) -> Clip:
             raise _bad(path, f"frame {i} has duration {rows[i, 0]!r}; durations must be positive")
         if not np.any(rows[i, 4:8]):
             raise _bad(path, f"frame {i} has an all-zero root quaternion")
-    qw, qz = rows[:, 4], rows[:, 7]
-    pitch = 2.0 * np.arctan2(qz, qw)
-    pitch = np.mod(pitch + np.pi, 2 * np.pi) - np.pi  # q and -q are the same rotation
-    return Clip(
-        frame_dt=rows[:, 0],
-        joints=rows[:, 8:],
-        root_x=rows[:, 1],
-        root_z=rows[:, 2],
-        root_pitch=pitch,
-        loop=loop,
-        name=path.stem,
-    )
+    return rows
 
 
 # --------------------------------------------------------------------------- authored walk

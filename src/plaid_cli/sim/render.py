@@ -42,6 +42,8 @@ _TEXT = (255, 255, 255)
 _TEXT_BG = (0, 0, 0, 110)
 #: left limbs are the far side in this view; shading them darker reads as depth
 _FAR_SIDE_SHADE = 0.8
+#: length of the metre ticks below the ground line, supersampled pixels
+_TICK_LEN = 10 * SUPERSAMPLE
 #: box outlines are the fill colour times this, so touching boxes of one colour stay distinct
 _OUTLINE_SHADE = 0.6
 
@@ -235,7 +237,20 @@ class SideViewRenderer:
 
         img = self._sky.copy()
         draw = ImageDraw.Draw(img)
+        ticks = self._draw_ground(draw, tx, tz, focus)
+        self._draw_boxes(draw, self.box_corners(geom_xpos, geom_xmat), focus, ghost=False)
+        if ghost is not None:
+            self._draw_ghost(img, ghost, focus)
+        out = img.resize((self.width, self.height), Image.Resampling.LANCZOS)
+        self._draw_labels(out, ticks, text)
+        return np.asarray(out, dtype=np.uint8).copy()
 
+    def _draw_ground(
+        self, draw: ImageDraw.ImageDraw, tx: np.ndarray, tz: np.ndarray,
+        focus: tuple[float, float],
+    ) -> list[tuple[float, float, float]]:
+        """The terrain and its metre ticks, supersampled; returns the ticks as
+        (column, row of the tick's lower end, metre) in supersampled pixels."""
         # Ground: the profile over the visible window (plus a margin so the polygon's side
         # edges are off-screen), closed along a line below the image.
         half_w = self.span / 2
@@ -262,35 +277,36 @@ class SideViewRenderer:
         ticks = np.arange(np.ceil(x0), np.floor(x1) + 1.0)
         tick_z = np.interp(ticks, tx, tz)
         tick_px = self._ss(ticks, tick_z, focus)
-        tick_len = 10 * SUPERSAMPLE
         for cx, cy in tick_px.tolist():
-            draw.line([(cx, cy), (cx, cy + tick_len)], fill=_TICK, width=SUPERSAMPLE)
+            draw.line([(cx, cy), (cx, cy + _TICK_LEN)], fill=_TICK, width=SUPERSAMPLE)
+        return [(cx, cy + _TICK_LEN, m) for (cx, cy), m in zip(tick_px.tolist(), ticks.tolist())]
 
-        self._draw_boxes(draw, self.box_corners(geom_xpos, geom_xmat), focus, ghost=False)
+    def _draw_ghost(
+        self, img: Image.Image, ghost: tuple[np.ndarray, np.ndarray], focus: tuple[float, float]
+    ) -> None:
+        g_pos, g_mat = ghost
+        self._check_pose(g_pos, g_mat, "ghost")
+        # Outlines only, on their own transparent layer pasted with its alpha: the
+        # reference pose stays readable without hiding or washing out the simulated one.
+        layer = Image.new("RGBA", img.size, (0, 0, 0, 0))
+        corners = self.box_corners(g_pos, g_mat)
+        self._draw_boxes(ImageDraw.Draw(layer), corners, focus, ghost=True)
+        img.paste(layer, (0, 0), layer)
 
-        if ghost is not None:
-            g_pos, g_mat = ghost
-            self._check_pose(g_pos, g_mat, "ghost")
-            # Outlines only, on their own transparent layer pasted with its alpha: the
-            # reference pose stays readable without hiding or washing out the simulated one.
-            layer = Image.new("RGBA", img.size, (0, 0, 0, 0))
-            corners = self.box_corners(g_pos, g_mat)
-            self._draw_boxes(ImageDraw.Draw(layer), corners, focus, ghost=True)
-            img.paste(layer, (0, 0), layer)
-
-        out = img.resize((self.width, self.height), Image.Resampling.LANCZOS)
-
-        # Text is drawn at output resolution: small glyphs survive no resampling.
+    def _draw_labels(
+        self, out: Image.Image, ticks: list[tuple[float, float, float]], text: str | None
+    ) -> None:
+        """Tick labels and ``text``, at output resolution: small glyphs survive no
+        resampling."""
         draw = ImageDraw.Draw(out, "RGBA")
-        for (cx, cy), m in zip(tick_px.tolist(), ticks.tolist()):
-            col, row = cx / SUPERSAMPLE, (cy + tick_len) / SUPERSAMPLE + 1
+        for cx, end, m in ticks:
+            col, row = cx / SUPERSAMPLE, end / SUPERSAMPLE + 1
             if 0 <= col < self.width and row < self.height:
                 draw.text((col, row), f"{int(m)}", fill=_LABEL, font=self._font, anchor="ma")
         if text:
             box = draw.multiline_textbbox((6, 5), text, font=self._font)
             draw.rectangle((box[0] - 3, box[1] - 2, box[2] + 3, box[3] + 2), fill=_TEXT_BG)
             draw.multiline_text((6, 5), text, fill=_TEXT, font=self._font)
-        return np.asarray(out, dtype=np.uint8).copy()
 
 
 # --------------------------------------------------------------------------------- files

@@ -74,7 +74,7 @@ def test_prioritised_reallocation_labels_samples_by_the_terrain_they_were_taken_
 
     env.step = spy
     d.iterate()
-    labels = d.buf_task[: d.size].reshape(len(ground), 4).numpy()
+    labels = d.buffer.ordered("task").reshape(len(ground), 4).numpy()
     names = np.array([[d.experts[k].task for k in row] for row in labels])
     assert (names == np.array(ground)).all()
     assert (names == "gaps").any() and (names == "flat").any()  # the switch happened

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from plaid_cli.learn.ptd import PTD, PTDSettings, ReplayBuffer
+from plaid_cli.learn.ptd import PTD, PTDSettings, replay_buffer
 from plaid_cli.policy.networks import ActorCritic, NetworkSpec
 from plaid_cli.sim.vec import StepResult, VecBiped
 
@@ -335,7 +335,7 @@ def test_exploration_noise_is_the_codes_and_settable():
 
 # ---------------------------------------------------------------- replay and cadence
 def test_ring_buffer_wraps_and_keeps_the_newest():
-    buf = ReplayBuffer(5, obs_dim=2, act_dim=1)
+    buf = replay_buffer(5, obs_dim=2, act_dim=1)
 
     def add(values):
         v = torch.tensor(values, dtype=torch.float32)

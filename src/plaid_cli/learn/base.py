@@ -1,7 +1,8 @@
-"""What every learner shares: the settings base, the learner interface, episode stats.
+"""What every learner shares: the settings base and the learner interface.
 
-A learner owns a policy and a batched env; ``iterate()`` collects some samples and updates
-the policy once, returning namespaced metrics (``charts/...``, ``losses/...``, as CleanRL).
+A learner owns a policy and a batched env (stepped by its ``rollout``); ``iterate()``
+collects some samples and updates the policy once, returning namespaced metrics
+(``charts/...``, ``losses/...``, as CleanRL).
 ``state_dict()`` returns everything a checkpoint needs to continue with nothing lost (the
 optimiser, counters, random streams); it must load with ``torch.load(weights_only=True)``.
 """
@@ -11,13 +12,13 @@ from __future__ import annotations
 from contextlib import contextmanager
 from typing import Any
 
-import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..errors import ConfigError
 from ..policy.networks import ActorCritic
 from ..sim.vec import VecBiped
+from .rollout import EpisodeStats, Rollout
 
 
 class LearnerSettings(BaseModel):
@@ -51,46 +52,12 @@ def torch_threads(n: int):
         torch.set_num_threads(old)
 
 
-class EpisodeStats:
-    """Finished-episode figures since the last drain (for logging)."""
-
-    KEYS = (
-        "charts/episode_return", "charts/episode_length", "charts/reward_per_step",
-        "charts/avg_reward",
-        "charts/fall_rate", "charts/episodes",
-    )
-
-    def __init__(self):
-        self.items: list[dict] = []
-
-    def add(self, episodes: list[dict]) -> None:
-        self.items.extend(episodes)
-
-    def drain(self) -> dict[str, float]:
-        if not self.items:
-            return {}
-        ret = np.array([e["return"] for e in self.items])
-        length = np.array([e["length"] for e in self.items])
-        out = {
-            "charts/episode_return": float(ret.mean()),
-            "charts/episode_length": float(length.mean()),
-            "charts/reward_per_step": float((ret / np.maximum(length, 1)).mean()),
-            # over the whole time limit, a fall counting 0 for the rest (evaluate's measure)
-            "charts/avg_reward": float(np.mean([e["return"] / e["max_steps"] for e in self.items])),
-            "charts/fall_rate": float(np.mean([e["fall"] for e in self.items])),
-            "charts/episodes": float(len(self.items)),
-        }
-        # per task (multi-task training and distillation; the report's per-task curves)
-        for task in sorted({e["task"] for e in self.items}):
-            mine = [e for e in self.items if e["task"] == task]
-            out[f"charts/avg_reward/{task}"] = float(
-                np.mean([e["return"] / e["max_steps"] for e in mine]))
-        self.items = []
-        return out
-
-
 class Learner:
-    """Interface of plaid's learners (``ppo``, ``ptd``)."""
+    """Interface of plaid's learners (``ppo``, ``ptd``, ``distill``) and what they share:
+    the policy, the env's :class:`~.rollout.Rollout` (observations, episode figures and
+    the sample count), the update count and the random stream of exploration and
+    minibatches. Subclasses extend ``state_dict`` / ``load_state_dict`` with their own
+    state (optimisers, buffers)."""
 
     name: str = "base"
     settings: LearnerSettings
@@ -99,16 +66,30 @@ class Learner:
         self.policy = policy
         self.env = env
         self.settings = settings
-        self.samples = 0
+        self.rollout = Rollout(env, policy)
         self.updates = 0
-        self.stats = EpisodeStats()
         self.generator = torch.Generator().manual_seed(seed)
+
+    @property
+    def samples(self) -> int:
+        """Env transitions collected so far (this run and the ones it resumes)."""
+        return self.rollout.samples
+
+    @property
+    def stats(self) -> EpisodeStats:
+        return self.rollout.stats
 
     def iterate(self) -> dict[str, float]:
         raise NotImplementedError
 
     def state_dict(self) -> dict[str, Any]:
-        raise NotImplementedError
+        return {
+            "samples": self.samples,
+            "updates": self.updates,
+            "generator": self.generator.get_state(),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        raise NotImplementedError
+        self.rollout.samples = int(state["samples"])
+        self.updates = int(state["updates"])
+        self.generator.set_state(state["generator"])

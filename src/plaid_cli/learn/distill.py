@@ -35,6 +35,8 @@ from ..policy.networks import ActorCritic
 from ..sim.tasks import get_task
 from ..sim.vec import VecBiped
 from .base import Learner, LearnerSettings, torch_threads
+from .buffer import RingBuffer
+from .rollout import Step
 
 
 class DistillSettings(LearnerSettings):
@@ -159,15 +161,13 @@ class Distiller(Learner):
         self.task_index = {e.task: i for i, e in enumerate(experts)}
         self._specs = {t.name: t for t in env.tasks}  # custom tasks too, for reallocation
         self.opt = torch.optim.Adam(student.parameters(), lr=settings.lr)
-        self.obs = torch.as_tensor(env.observe())
-        cap, d = settings.buffer_size, env.obs_dim
-        self.buf_obs = torch.zeros((cap, d))
-        self.buf_mean = torch.zeros((cap, env.act_dim))
-        self.buf_std = torch.zeros((cap, env.act_dim))
-        self.buf_value = torch.zeros(cap)
-        self.buf_task = torch.zeros(cap, dtype=torch.long)
-        self.size = 0
-        self.pos = 0
+        # the aggregate: visited states, labelled by the expert of the task they were on
+        self.buffer = RingBuffer(
+            settings.buffer_size,
+            {"obs": (env.obs_dim,), "mean": (env.act_dim,), "std": (env.act_dim,),
+             "value": (), "task": ()},
+            dtypes={"task": torch.long},
+        )
         self.task_loss = np.full(len(experts), np.nan)
 
     # -- which env belongs to which expert
@@ -197,56 +197,53 @@ class Distiller(Learner):
                 value[rows] = e.policy.value(o)
         return mean, std, value
 
-    def _add(self, obs, mean, std, value, task) -> None:
-        n, cap = obs.shape[0], self.settings.buffer_size
-        idx = (self.pos + torch.arange(n)) % cap
-        self.buf_obs[idx], self.buf_mean[idx], self.buf_std[idx] = obs, mean, std
-        self.buf_value[idx], self.buf_task[idx] = value, task
-        self.pos = int((self.pos + n) % cap)
-        self.size = min(self.size + n, cap)
+    def _act(
+        self, obs: torch.Tensor, beta: float
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Each env acts with its task's expert with probability beta, else with the
+        student, plus noise (x beta); returns the actions and the experts' labels."""
+        s: DistillSettings = self.settings
+        student = self.policy
+        # the expert of the task each env is on now: a reallocated env changes task (and
+        # terrain) only when it resets, which can be mid-horizon
+        which = self.env_expert()
+        e_mean, e_std, e_value = self._targets(obs, which)
+        use_expert = torch.rand(self.env.num_envs, generator=self.generator) < beta
+        mean = torch.where(use_expert[:, None], e_mean, student.mean(obs))
+        std = torch.where(use_expert[:, None], e_std, student.std().expand_as(e_std))
+        noise = torch.randn(mean.shape, generator=self.generator)
+        labels = {"mean": e_mean, "std": e_std, "value": e_value,
+                  "task": torch.as_tensor(which), "use_expert": use_expert}
+        return mean + s.noise * beta * std * noise, labels
 
     def iterate(self) -> dict[str, float]:
-        s = self.settings
-        env, student = self.env, self.policy
+        s: DistillSettings = self.settings
+        N = self.env.num_envs
         t0 = time.perf_counter()
         beta = beta_schedule(self.updates, self.anneal_updates)
-        obs = self.obs
         expert_acted = 0.0
-        seen = []
-        with torch.no_grad():
-            for _ in range(s.horizon):
-                # the expert of the task each env is on now: a reallocated env changes
-                # task (and terrain) only when it resets, which can be mid-horizon
-                which = self.env_expert()
-                which_t = torch.as_tensor(which)
-                e_mean, e_std, e_value = self._targets(obs, which)
-                use_expert = torch.rand(env.num_envs, generator=self.generator) < beta
-                s_mean = student.mean(obs)
-                mean = torch.where(use_expert[:, None], e_mean, s_mean)
-                std = torch.where(use_expert[:, None], e_std, student.std().expand_as(e_std))
-                noise = torch.randn(mean.shape, generator=self.generator)
-                a = mean + s.noise * beta * std * noise
-                self._add(obs, e_mean, e_std, e_value, which_t)
-                seen.append(obs)
-                expert_acted += float(use_expert.float().mean())
-                r = env.step(student.to_env(a).numpy())
-                self.stats.add(r.episodes)
-                obs = torch.as_tensor(r.obs)
-        self.obs = obs
-        self.samples += s.horizon * env.num_envs
+
+        def record(step: Step) -> None:
+            nonlocal expert_acted
+            lab = step.info
+            self.buffer.add(obs=step.obs, mean=lab["mean"], std=lab["std"],
+                            value=lab["value"], task=lab["task"])
+            expert_acted += float(lab["use_expert"].float().mean())
+
+        seen = self.rollout.collect(s.horizon, lambda obs: self._act(obs, beta), record)
         t_collect = time.perf_counter() - t0
         with torch_threads(s.update_threads):
             metrics = self._update()
-            student.update_norm(torch.cat(seen))  # this iteration's observations
+            self.policy.update_norm(seen.obs)  # this iteration's observations
         self._reallocate()
         dt = time.perf_counter() - t0
         metrics.update(self.stats.drain())
         metrics.update({
             "charts/beta": beta,
             "charts/expert_acted": expert_acted / s.horizon,
-            "charts/samples_per_s": s.horizon * env.num_envs / dt,
+            "charts/samples_per_s": s.horizon * N / dt,
             "charts/collect_fraction": t_collect / dt,
-            "charts/buffer_size": float(self.size),
+            "charts/buffer_size": float(len(self.buffer)),
         })
         for e, loss in zip(self.experts, self.task_loss):
             metrics[f"losses/distill_{e.task}"] = float(loss)
@@ -258,13 +255,12 @@ class Distiller(Learner):
         tot_a = tot_c = 0.0
         per_task = np.zeros(len(self.experts))
         per_count = np.zeros(len(self.experts))
+        buf = self.buffer
         for _ in range(s.updates_per_iter):
-            idx = torch.randint(0, self.size, (min(s.minibatch, self.size),),
-                                generator=self.generator)
-            o = self.buf_obs[idx]
-            mean = pol.mean(o)
-            loss_a = distill_loss(mean, self.buf_mean[idx], pol.std(), self.buf_std[idx], s.loss)
-            loss_c = ((pol.value(o) - self.buf_value[idx]) ** 2).mean()
+            b = buf.gather(buf.sample_index(min(s.minibatch, len(buf)), self.generator))
+            mean = pol.mean(b["obs"])
+            loss_a = distill_loss(mean, b["mean"], pol.std(), b["std"], s.loss)
+            loss_c = ((pol.value(b["obs"]) - b["value"]) ** 2).mean()
             loss = loss_a + s.critic_coef * loss_c
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -274,8 +270,8 @@ class Distiller(Learner):
             tot_a += loss_a.item()
             tot_c += loss_c.item()
             with torch.no_grad():
-                err = ((mean - self.buf_mean[idx]) ** 2).mean(-1)
-                task = self.buf_task[idx].numpy()
+                err = ((mean - b["mean"]) ** 2).mean(-1)
+                task = b["task"].numpy()
                 np.add.at(per_task, task, err.numpy())
                 np.add.at(per_count, task, 1)
         seen = per_count > 0
@@ -288,23 +284,18 @@ class Distiller(Learner):
         return {"losses/distill": tot_a / n, "losses/critic": tot_c / n}
 
     def state_dict(self) -> dict[str, Any]:
-        n = self.size
+        # the buffer's position and size stand beside its rows ("pos", "size": the
+        # checkpoint layout distillation has always written)
+        buf = self.buffer.state_dict()
         return {
-            "optimizer": self.opt.state_dict(), "samples": self.samples, "updates": self.updates,
-            "generator": self.generator.get_state(), "pos": self.pos, "size": n,
-            "buffer": {"obs": self.buf_obs[:n].clone(), "mean": self.buf_mean[:n].clone(),
-                       "std": self.buf_std[:n].clone(), "value": self.buf_value[:n].clone(),
-                       "task": self.buf_task[:n].clone()},
+            **super().state_dict(), "optimizer": self.opt.state_dict(),
+            "pos": buf["ptr"], "size": buf["size"],
+            "buffer": {k: buf[k] for k in self.buffer.fields},
             "task_loss": [float(x) for x in self.task_loss],
         }
 
     def load_state_dict(self, st: dict[str, Any]) -> None:
+        super().load_state_dict(st)
         self.opt.load_state_dict(st["optimizer"])
-        self.samples, self.updates = int(st["samples"]), int(st["updates"])
-        self.generator.set_state(st["generator"])
-        n = int(st["size"])
-        self.pos, self.size = int(st["pos"]), n
-        b = st["buffer"]
-        self.buf_obs[:n], self.buf_mean[:n], self.buf_std[:n] = b["obs"], b["mean"], b["std"]
-        self.buf_value[:n], self.buf_task[:n] = b["value"], b["task"]
+        self.buffer.load_state_dict({**st["buffer"], "ptr": st["pos"], "size": st["size"]})
         self.task_loss = np.array(st["task_loss"], dtype=float)

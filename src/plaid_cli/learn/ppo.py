@@ -19,6 +19,7 @@ from pydantic import Field
 from ..policy.networks import ActorCritic
 from ..sim.vec import VecBiped
 from .base import Learner, LearnerSettings, torch_threads
+from .rollout import Step
 
 
 class PPOSettings(LearnerSettings):
@@ -69,49 +70,46 @@ class PPO(Learner):
     def __init__(self, policy: ActorCritic, env: VecBiped, settings: PPOSettings, seed: int = 0):
         super().__init__(policy, env, settings, seed)
         self.opt = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=1e-5)
-        self.obs = torch.as_tensor(env.observe())
+
+    def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.distributions.Normal]:
+        """A sample of the policy's Gaussian (and the Gaussian, for its log-probability)."""
+        dist = self.policy.dist(obs)
+        noise = torch.randn(dist.mean.shape, generator=self.generator)
+        return dist.mean + dist.stddev * noise, dist
 
     def iterate(self) -> dict[str, float]:
         s: PPOSettings = self.settings
-        env, pol = self.env, self.policy
-        T, N = s.horizon, env.num_envs
+        pol = self.policy
+        T, N = s.horizon, self.env.num_envs
         t0 = time.perf_counter()
-        obs_buf = torch.zeros((T, N, env.obs_dim))
-        act_buf = torch.zeros((T, N, env.act_dim))
         logp_buf, val_buf = torch.zeros((T, N)), torch.zeros((T, N))
         rew_buf, done_buf = torch.zeros((T, N)), torch.zeros((T, N))
-        obs = self.obs
+
+        def record(step: Step) -> None:
+            t, r = step.t, step.result
+            logp_buf[t] = step.info.log_prob(step.action).sum(-1)
+            val_buf[t] = pol.value(step.obs)
+            rew = torch.as_tensor(r.reward, dtype=torch.float32)
+            if r.truncated.any():  # time limit: the episode would go on; bootstrap
+                idx = np.flatnonzero(r.truncated)
+                fin = torch.as_tensor(r.final_obs[idx])
+                rew[idx] += s.gamma * pol.value(fin)
+            rew_buf[t] = rew
+            done_buf[t] = torch.as_tensor(r.done, dtype=torch.float32)
+
+        seen = self.rollout.collect(T, self._act, record)
         with torch.no_grad():
-            for t in range(T):
-                dist = pol.dist(obs)
-                noise = torch.randn(dist.mean.shape, generator=self.generator)
-                a = dist.mean + dist.stddev * noise
-                obs_buf[t], act_buf[t] = obs, a
-                logp_buf[t] = dist.log_prob(a).sum(-1)
-                val_buf[t] = pol.value(obs)
-                r = env.step(pol.to_env(a).numpy())
-                rew = torch.as_tensor(r.reward, dtype=torch.float32)
-                if r.truncated.any():  # time limit: the episode would go on; bootstrap
-                    idx = np.flatnonzero(r.truncated)
-                    fin = torch.as_tensor(r.final_obs[idx])
-                    rew[idx] += s.gamma * pol.value(fin)
-                rew_buf[t] = rew
-                done_buf[t] = torch.as_tensor(r.done, dtype=torch.float32)
-                self.stats.add(r.episodes)
-                obs = torch.as_tensor(r.obs)
-            last_value = pol.value(obs)
-        self.obs = obs
+            last_value = pol.value(self.rollout.obs)
         t_collect = time.perf_counter() - t0
         adv, ret = gae(rew_buf, val_buf, done_buf, last_value, s.gamma, s.lam)
 
         with torch_threads(s.update_threads):
             metrics = self._update(
-                obs_buf.reshape(T * N, -1), act_buf.reshape(T * N, -1),
+                seen.obs.reshape(T * N, -1), seen.action.reshape(T * N, -1),
                 logp_buf.reshape(-1), adv.reshape(-1), ret.reshape(-1),
             )
             # after the update, so that the old log-probabilities above stay exact
-            pol.update_norm(obs_buf)
-        self.samples += T * N
+            pol.update_norm(seen.obs)
         self.updates += 1
         dt = time.perf_counter() - t0
         metrics.update(self.stats.drain())
@@ -170,15 +168,8 @@ class PPO(Learner):
         return out
 
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "optimizer": self.opt.state_dict(),
-            "samples": self.samples,
-            "updates": self.updates,
-            "generator": self.generator.get_state(),
-        }
+        return {**super().state_dict(), "optimizer": self.opt.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
         self.opt.load_state_dict(state["optimizer"])
-        self.samples = int(state["samples"])
-        self.updates = int(state["updates"])
-        self.generator.set_state(state["generator"])

@@ -39,6 +39,8 @@ from pydantic import Field
 from ..policy.networks import ActorCritic
 from ..sim.vec import StepResult, VecBiped
 from .base import Learner, LearnerSettings, torch_threads
+from .buffer import RingBuffer
+from .rollout import Step
 
 
 class PTDSettings(LearnerSettings):
@@ -89,66 +91,15 @@ class PTDSettings(LearnerSettings):
         return self.reward_scale if self.reward_scale is not None else 1.0 - self.gamma
 
 
-class ReplayBuffer:
-    """Preallocated ring buffer of transitions (float32 tensors); keeps the newest
-    ``capacity`` samples."""
-
-    FIELDS = ("obs", "act", "rew", "next_obs", "done", "explored")
-
-    def __init__(self, capacity: int, obs_dim: int, act_dim: int):
-        self.capacity = int(capacity)
-        self.obs = torch.zeros((capacity, obs_dim))
-        self.act = torch.zeros((capacity, act_dim))
-        self.rew = torch.zeros(capacity)
-        self.next_obs = torch.zeros((capacity, obs_dim))
-        self.done = torch.zeros(capacity)
-        self.explored = torch.zeros(capacity, dtype=torch.bool)
-        self.ptr = 0  # next row to write
-        self.size = 0
-
-    def __len__(self) -> int:
-        return self.size
-
-    def add(self, **batch: torch.Tensor) -> None:
-        """Append n transitions (each field a tensor with n rows), overwriting the oldest."""
-        n = batch["obs"].shape[0]
-        if n > self.capacity:  # only the newest capacity rows survive
-            batch = {k: v[n - self.capacity :] for k, v in batch.items()}
-            n = self.capacity
-        first = min(n, self.capacity - self.ptr)
-        for k in self.FIELDS:
-            dst, src = getattr(self, k), batch[k]
-            dst[self.ptr : self.ptr + first] = src[:first]
-            if first < n:
-                dst[: n - first] = src[first:]
-        self.ptr = (self.ptr + n) % self.capacity
-        self.size = min(self.size + n, self.capacity)
-
-    def sample_index(self, n: int, generator: torch.Generator) -> torch.Tensor:
-        """n row indices, uniform with replacement over the stored samples."""
-        return torch.randint(0, self.size, (n,), generator=generator)
-
-    def ordered(self, name: str) -> torch.Tensor:
-        """A field's stored rows, oldest first."""
-        t = getattr(self, name)
-        if self.size < self.capacity:
-            return t[: self.size]
-        return torch.cat([t[self.ptr :], t[: self.ptr]])
-
-    def state_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {k: getattr(self, k)[: self.size].clone() for k in self.FIELDS}
-        out.update(ptr=self.ptr, size=self.size, capacity=self.capacity)
-        return out
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if int(state["capacity"]) != self.capacity:
-            raise ValueError(
-                f"replay capacity {state['capacity']} in the checkpoint, {self.capacity} here"
-            )
-        size = int(state["size"])
-        for k in self.FIELDS:
-            getattr(self, k)[:size] = state[k]
-        self.ptr, self.size = int(state["ptr"]), size
+def replay_buffer(capacity: int, obs_dim: int, act_dim: int) -> RingBuffer:
+    """PTD's replay memory: transitions (obs, action, reward, next obs, terminal flag,
+    exploratory flag) in a ring buffer of ``capacity`` samples."""
+    return RingBuffer(
+        capacity,
+        {"obs": (obs_dim,), "act": (act_dim,), "rew": (), "next_obs": (obs_dim,), "done": (),
+         "explored": ()},
+        dtypes={"explored": torch.bool},
+    )
 
 
 class PTD(Learner):
@@ -163,16 +114,9 @@ class PTD(Learner):
         self.actor_opt = self._make_opt(policy.actor.parameters(), s.actor_lr)
         self.critic_opt = self._make_opt(policy.critic.parameters(), s.critic_lr)
         self.target_critic = copy.deepcopy(policy.critic).requires_grad_(False)
-        self.buffer = ReplayBuffer(s.buffer_size, env.obs_dim, env.act_dim)
-        self.obs = torch.as_tensor(env.observe())
+        self.buffer = replay_buffer(s.buffer_size, env.obs_dim, env.act_dim)
         self.credit = 0  # new samples not yet paid for by an update
-        # preallocated minibatch
-        b = s.batch_size
-        self._b_obs = torch.zeros((b, env.obs_dim))
-        self._b_next = torch.zeros((b, env.obs_dim))
-        self._b_act = torch.zeros((b, env.act_dim))
-        self._b_rew, self._b_done = torch.zeros(b), torch.zeros(b)
-        self._b_expl = torch.zeros(b, dtype=torch.bool)
+        self._batch = self.buffer.empty_batch(s.batch_size)  # the preallocated minibatch
 
     def _make_opt(self, params, lr: float) -> torch.optim.Optimizer:
         s: PTDSettings = self.settings
@@ -238,35 +182,57 @@ class PTD(Learner):
         samples_per_update``, counted once the buffer holds ``learning_starts``) in one
         block on ``update_threads`` threads."""
         s: PTDSettings = self.settings
-        env, pol = self.env, self.policy
-        T, N = s.steps_per_iterate, env.num_envs
+        T, N = s.steps_per_iterate, self.env.num_envs
         t0 = time.perf_counter()
-        obs_seen = torch.zeros((T, N, env.obs_dim))
+        eps0 = self.epsilon()
+        sums = self._collect(T)
+        tu = time.perf_counter()
+        metrics = self._update_block()
+        t_end = time.perf_counter()
+        dt = t_end - t0
+        metrics.update(self.stats.drain())
+        metrics.update(
+            {
+                "charts/epsilon": eps0,
+                "charts/explored_fraction": sums["explored"] / (T * N),
+                "charts/samples_per_s": T * N / dt,
+                "charts/update_fraction": (t_end - tu) / dt,
+                "charts/buffer_size": float(len(self.buffer)),
+                "charts/std": float(self.noise_std().mean()),
+                "charts/mean_reward": sums["reward"] / (T * N),
+            }
+        )
+        return metrics
+
+    def _collect(self, steps: int) -> dict[str, float]:
+        """``steps`` steps of every env into the replay buffer, earning update credit once
+        the buffer is big enough; returns the sums of the rewards and of the exploratory
+        actions."""
+        s: PTDSettings = self.settings
+        sums = {"reward": 0.0, "explored": 0.0}
+
+        def record(step: Step) -> None:
+            r, explored = step.result, step.info
+            rew = torch.as_tensor(r.reward, dtype=torch.float32)
+            self.buffer.add(
+                obs=step.obs, act=step.action, rew=rew, next_obs=self.next_obs(r),
+                done=torch.as_tensor(r.terminated, dtype=torch.float32), explored=explored,
+            )
+            sums["reward"] += float(rew.sum())
+            sums["explored"] += float(explored.sum())
+            if len(self.buffer) >= max(s.learning_starts, s.batch_size):
+                self.credit += self.env.num_envs
+
+        seen = self.rollout.collect(steps, self.explore, record)
+        self.policy.update_norm(seen.obs)  # fold the new observations into the input statistics
+        return sums
+
+    def _update_block(self) -> dict[str, float]:
+        """The minibatch updates the credit pays for; their mean losses."""
+        s: PTDSettings = self.settings
         acc = {"critic": 0.0, "actor": 0.0, "explored": 0.0, "positive": 0.0, "value": 0.0,
                "actor_samples": 0.0, "batch": 0.0}
         n_upd = n_actor = 0
-        rew_sum = expl_sum = 0.0
-        eps0 = self.epsilon()
-        obs = self.obs
-        for t in range(T):
-            a, explored = self.explore(obs)
-            r = env.step(pol.to_env(a).numpy())
-            rew = torch.as_tensor(r.reward, dtype=torch.float32)
-            self.buffer.add(
-                obs=obs, act=a, rew=rew, next_obs=self.next_obs(r),
-                done=torch.as_tensor(r.terminated, dtype=torch.float32), explored=explored,
-            )
-            self.stats.add(r.episodes)
-            obs_seen[t] = obs
-            rew_sum += float(rew.sum())
-            expl_sum += float(explored.sum())
-            obs = torch.as_tensor(r.obs)
-            self.samples += N
-            if len(self.buffer) >= max(s.learning_starts, s.batch_size):
-                self.credit += N
-        self.obs = obs
-        pol.update_norm(obs_seen)  # fold the new observations into the input statistics
-        tu = time.perf_counter()
         if self.credit >= s.samples_per_update:
             with torch_threads(s.update_threads):
                 while self.credit >= s.samples_per_update:
@@ -276,9 +242,7 @@ class PTD(Learner):
                     n_actor += m["actor_samples"] > 0
                     for k in acc:
                         acc[k] += m[k]
-        t_end = time.perf_counter()
-        dt = t_end - t0
-        metrics = {
+        return {
             "losses/critic": acc["critic"] / max(n_upd, 1),
             "losses/actor": acc["actor"] / max(n_actor, 1),
             # of the rows the actor could use (explored ones / all), those with δ > 0
@@ -287,19 +251,6 @@ class PTD(Learner):
             "losses/value": acc["value"] / max(n_upd, 1),
             "losses/minibatches": float(n_upd),
         }
-        metrics.update(self.stats.drain())
-        metrics.update(
-            {
-                "charts/epsilon": eps0,
-                "charts/explored_fraction": expl_sum / (T * N),
-                "charts/samples_per_s": T * N / dt,
-                "charts/update_fraction": (t_end - tu) / dt,
-                "charts/buffer_size": float(len(self.buffer)),
-                "charts/std": float(self.noise_std().mean()),
-                "charts/mean_reward": rew_sum / (T * N),
-            }
-        )
-        return metrics
 
     # ------------------------------------------------------------ updates
     @torch.no_grad()
@@ -347,20 +298,13 @@ class PTD(Learner):
         buf = self.buffer
         if index is None:
             index = buf.sample_index(s.batch_size, self.generator)
-        if index.shape[0] == s.batch_size:  # gather into the preallocated minibatch
-            obs = torch.index_select(buf.obs, 0, index, out=self._b_obs)
-            nxt = torch.index_select(buf.next_obs, 0, index, out=self._b_next)
-            act = torch.index_select(buf.act, 0, index, out=self._b_act)
-            rew = torch.index_select(buf.rew, 0, index, out=self._b_rew)
-            done = torch.index_select(buf.done, 0, index, out=self._b_done)
-            expl = torch.index_select(buf.explored, 0, index, out=self._b_expl)
-        else:
-            obs, nxt, act = buf.obs[index], buf.next_obs[index], buf.act[index]
-            rew, done, expl = buf.rew[index], buf.done[index], buf.explored[index]
-        c_loss, delta, v = self._critic_step(obs, rew, nxt, done)
+        # into the preallocated minibatch where it fits
+        b = buf.gather(index, out=self._batch if index.shape[0] == s.batch_size else None)
+        c_loss, delta, v = self._critic_step(b["obs"], b["rew"], b["next_obs"], b["done"])
         positive = delta > 0
+        expl = b["explored"]
         train = positive & expl if s.actor_rows == "explored_positive" else positive
-        a_loss = self._actor_step(obs, act, train)
+        a_loss = self._actor_step(b["obs"], b["act"], train)
         self.updates += 1
         if self.updates % s.target_update == 0:
             self.target_critic.load_state_dict(self.policy.critic.state_dict())
@@ -373,22 +317,18 @@ class PTD(Learner):
     # ------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
         return {
+            **super().state_dict(),
             "actor_optimizer": self.actor_opt.state_dict(),
             "critic_optimizer": self.critic_opt.state_dict(),
             "target_critic": {k: v.clone() for k, v in self.target_critic.state_dict().items()},
             "buffer": self.buffer.state_dict(),
-            "samples": self.samples,
-            "updates": self.updates,
             "credit": self.credit,
-            "generator": self.generator.get_state(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
         self.actor_opt.load_state_dict(state["actor_optimizer"])
         self.critic_opt.load_state_dict(state["critic_optimizer"])
         self.target_critic.load_state_dict(state["target_critic"])
         self.buffer.load_state_dict(state["buffer"])
-        self.samples = int(state["samples"])
-        self.updates = int(state["updates"])
         self.credit = int(state["credit"])
-        self.generator.set_state(state["generator"])

@@ -147,86 +147,97 @@ class RunProgress:
 
     # -- events ----------------------------------------------------------------------
     def handle(self, kind: str, info: dict) -> None:
-        key = (info.get("seed"), info.get("step"))
-        if kind == "plan":
-            if info["status"] == "run":
-                self.n_steps += 1
-                self.total_samples += int(info.get("samples") or 0) \
-                    if info.get("reason") != "reused" else 0
-            if not self.quiet:
-                why = info["reason"] + (f": {info['detail']}" if info.get("reason") in (
-                    "reused", "artifact missing", "artifact changed on disk") else "")
-                self.log(f"  plan  seed {info['seed']}  {info['step']:<28} {info['kind']:<9} "
-                         f"{info['status']} ({why})")
-        elif kind == "start":
-            self.k += 1
-            how = ("reusing " + info["reused"]) if info.get("reused") else (
-                "resuming" if info.get("resume") else info["reason"])
-            self.log(f"[bold]▶ {info['step']}[/] ({info['kind']}, seed {info['seed']}, {how})"
-                     f"  [dim]step {self.k} of {self.n_steps}[/]")
-            total = int(info.get("samples") or 0) if not info.get("reused") else 0
-            s = {"title": f"{info['step']} (seed {info['seed']})", "total": total,
-                 "samples": 0, "first": 0, "wall": 0.0, "reward": float("nan"),
-                 "length": float("nan"), "seen": False, "last_print": None, "task": None}
-            self.steps[key] = s
-            if self._progress is not None and total:
-                if self._overall is None:
-                    self._overall = self._progress.add_task("[bold]run", total=None, info="")
-                s["task"] = self._progress.add_task(s["title"], total=total,
-                                                    info=self._step_info(s))
+        """Show one runner event (``plan``, ``start``, ``progress``, ``node``, ``log``,
+        ``finish``); other kinds are ignored."""
+        on = getattr(self, f"_on_{kind}", None)
+        if on is not None:
+            on((info.get("seed"), info.get("step")), info)
+
+    def _on_plan(self, key: tuple, info: dict) -> None:
+        if info["status"] == "run":
+            self.n_steps += 1
+            self.total_samples += int(info.get("samples") or 0) \
+                if info.get("reason") != "reused" else 0
+        if not self.quiet:
+            why = info["reason"] + (f": {info['detail']}" if info.get("reason") in (
+                "reused", "artifact missing", "artifact changed on disk") else "")
+            self.log(f"  plan  seed {info['seed']}  {info['step']:<28} {info['kind']:<9} "
+                     f"{info['status']} ({why})")
+
+    def _on_start(self, key: tuple, info: dict) -> None:
+        self.k += 1
+        how = ("reusing " + info["reused"]) if info.get("reused") else (
+            "resuming" if info.get("resume") else info["reason"])
+        self.log(f"[bold]▶ {info['step']}[/] ({info['kind']}, seed {info['seed']}, {how})"
+                 f"  [dim]step {self.k} of {self.n_steps}[/]")
+        total = int(info.get("samples") or 0) if not info.get("reused") else 0
+        s = {"title": f"{info['step']} (seed {info['seed']})", "total": total,
+             "samples": 0, "first": 0, "wall": 0.0, "reward": float("nan"),
+             "length": float("nan"), "seen": False, "last_print": None, "task": None}
+        self.steps[key] = s
+        if self._progress is not None and total:
+            if self._overall is None:
+                self._overall = self._progress.add_task("[bold]run", total=None, info="")
+            s["task"] = self._progress.add_task(s["title"], total=total,
+                                                info=self._step_info(s))
+        self._refresh()
+
+    def _on_progress(self, key: tuple, info: dict) -> None:
+        s = self.steps.get(key)
+        if s is None:
+            return
+        row = info["row"]
+        if not s["seen"]:
+            s["first"], s["seen"] = int(row["samples"]) - _first_batch(row), True
+        s["samples"] = int(row["samples"])
+        s["wall"] = float(row.get("wall_s", 0.0))
+        s["reward"] = row.get("charts/reward_per_step", s["reward"])
+        s["length"] = row.get("charts/episode_length", s["length"])
+        if self._progress is not None and s["task"] is not None:
+            self._progress.update(s["task"], completed=min(s["samples"], s["total"]),
+                                  info=self._step_info(s))
             self._refresh()
-        elif kind == "progress":
-            s = self.steps.get(key)
-            if s is None:
-                return
-            row = info["row"]
-            if not s["seen"]:
-                s["first"], s["seen"] = int(row["samples"]) - _first_batch(row), True
-            s["samples"] = int(row["samples"])
-            s["wall"] = float(row.get("wall_s", 0.0))
-            s["reward"] = row.get("charts/reward_per_step", s["reward"])
-            s["length"] = row.get("charts/episode_length", s["length"])
+        elif not self.quiet and not self.live:
+            now = time.monotonic()
+            if s["last_print"] is None or now - s["last_print"] >= self.every_s:
+                s["last_print"] = now
+                self.log(f"  {s['title']}: {self._step_info(s)}; run: {self.overall()}")
+
+    def _on_node(self, key: tuple, info: dict) -> None:
+        """--executor ray: where a step runs (again, after a retry)."""
+        s = self.steps.get(key)
+        where = f"node {info['node']}, pid {info['pid']}"
+        if s is not None:
+            s["node"] = info["node"]
+            s["title"] = f"{info['step']} (seed {info['seed']}) @ {info['node']}"
             if self._progress is not None and s["task"] is not None:
-                self._progress.update(s["task"], completed=min(s["samples"], s["total"]),
-                                      info=self._step_info(s))
-                self._refresh()
-            elif not self.quiet and not self.live:
-                now = time.monotonic()
-                if s["last_print"] is None or now - s["last_print"] >= self.every_s:
-                    s["last_print"] = now
-                    self.log(f"  {s['title']}: {self._step_info(s)}; run: {self.overall()}")
-        elif kind == "node":  # --executor ray: where a step runs (again, after a retry)
-            s = self.steps.get(key)
-            where = f"node {info['node']}, pid {info['pid']}"
-            if s is not None:
-                s["node"] = info["node"]
-                s["title"] = f"{info['step']} (seed {info['seed']}) @ {info['node']}"
-                if self._progress is not None and s["task"] is not None:
-                    self._progress.update(s["task"], description=s["title"])
-            if not self.quiet or info.get("attempt", 1) > 1:
-                self.log(f"  ↳ {info['step']} (seed {info['seed']}) on {where}"
-                         + (f" [bold](retry {info['attempt'] - 1}"
-                            + (f", from its checkpoint at {info['resumed_at']:,} samples"
-                               if info.get("resumed_at") else ", from the start") + ")[/]"
-                            if info.get("attempt", 1) > 1 else ""))
-        elif kind == "log":
-            self.log(f"  [bold yellow]![/] {info['text']}")
-        elif kind == "finish":
-            s = self.steps.pop(key, None)
-            if s is not None:
-                self.done_samples += max(int(info.get("samples", 0)) - s["first"], 0) \
-                    if not info.get("reused_from") else 0
-                if self._progress is not None and s["task"] is not None:
-                    self._progress.remove_task(s["task"])
-            ev = info.get("evaluation") or {}
-            figs = ", ".join(f"{k} {v['avg_reward'] if isinstance(v, dict) else v:.3f}"
-                             for k, v in ev.items())
-            self.log(f"  ✓ {info['step']}  {info.get('samples', 0):,} samples, "
-                     f"{info.get('wall_time_s', 0):.0f} s" + (f"; avg reward {figs}" if figs else "")
-                     + (f"  [dim](reused from {info['reused_from']})[/]"
-                        if info.get("reused_from") else "")
-                     + (f"  [dim](on {info['node']})[/]" if info.get("node") else ""))
-            self._refresh()
+                self._progress.update(s["task"], description=s["title"])
+        if not self.quiet or info.get("attempt", 1) > 1:
+            self.log(f"  ↳ {info['step']} (seed {info['seed']}) on {where}"
+                     + (f" [bold](retry {info['attempt'] - 1}"
+                        + (f", from its checkpoint at {info['resumed_at']:,} samples"
+                           if info.get("resumed_at") else ", from the start") + ")[/]"
+                        if info.get("attempt", 1) > 1 else ""))
+
+    def _on_log(self, key: tuple, info: dict) -> None:
+        self.log(f"  [bold yellow]![/] {info['text']}")
+
+    def _on_finish(self, key: tuple, info: dict) -> None:
+        s = self.steps.pop(key, None)
+        if s is not None:
+            self.done_samples += max(int(info.get("samples", 0)) - s["first"], 0) \
+                if not info.get("reused_from") else 0
+            if self._progress is not None and s["task"] is not None:
+                self._progress.remove_task(s["task"])
+        ev = info.get("evaluation") or {}
+        figs = ", ".join(f"{k} {v['avg_reward'] if isinstance(v, dict) else v:.3f}"
+                         for k, v in ev.items())
+        self.log(f"  ✓ {info['step']}  {info.get('samples', 0):,} samples, "
+                 f"{info.get('wall_time_s', 0):.0f} s" + (f"; avg reward {figs}" if figs else "")
+                 + (f"  [dim](reused from {info['reused_from']})[/]"
+                    if info.get("reused_from") else "")
+                 + (f"  [dim](on {info['node']})[/]" if info.get("node") else ""))
+        self._refresh()
 
     def _refresh(self) -> None:
         if self._progress is not None and self._overall is not None:

@@ -59,6 +59,9 @@ def evaluate(
     """Run ``episodes`` deterministic episodes of ``seconds`` on task; figures as a dict.
 
     record: an episode index whose geom frames are kept (``result["frames"]``) for rendering.
+
+    Long because the per-episode accumulators of the loop and the figures made of them
+    are one computation: split, both halves would pass all seven arrays back and forth.
     """
     steps = int(round(seconds * biped.CONTROL_HZ))
     env = VecBiped(episodes, task, reward=reward, max_steps=steps, seed=seed, autoreset=False)

@@ -1,23 +1,35 @@
-"""``plaid report RUN_DIR... -o report/``: Markdown and PNG plots for finished runs.
+"""``plaid report RUN_DIR... -o report/``: the comparison of finished runs, in Markdown + PNG.
 
-A run directory is ``<out>/<curriculum>/<seed>`` (its ``index.json``); runs of the same
-curriculum are one *method*, their seeds averaged (mean ± std). The report has:
+A run directory is ``<runs>/<curriculum>/<seed>`` (its ``index.json``); the runs of one
+curriculum are one *method*, their seeds aggregated as mean ± sample std. The report has:
 
-- learning curves per method: reward per step of the training episodes against the
-  cumulative samples of the curriculum's chain, transfer (learn) and distillation phases
-  in different colours (the paper's Figure 3);
-- the final-policy table: average reward per task of the last evaluated policy, and the
-  mean, next to the paper's Table 2 numbers where the method is one of the paper's;
-- the forgetting table: relative change of that final average reward versus the policy at
-  the end of the task's own training (the first learn step that trained on the task;
-  0 = none, -1 = all forgotten), next to the paper's Table 1;
-- a GIF of each method's final policy on the mixed terrain (``--gif``).
+- learning curves per task (the paper's Figures 3-4): reward per step of the training
+  episodes against the cumulative samples of each method's chain, mean ± std band over
+  seeds, every method on one axis, the distillation phases marked;
+- Table 2: the final policy's average reward per task (the run's ``evaluate`` step) and
+  its mean over the tasks, with the paper's numbers in the same table;
+- Table 1: forgetting, the final policy's average reward relative to the one measured at
+  the end of the task's own training (``final / own - 1``: 0 none, -1 all forgotten);
+- the falls of each final policy per task;
+- PLAID against each baseline: the difference of the mean final average reward, its 95 %
+  Welch interval over seeds, and whether that reproduces the paper's ordering;
+- the cost of each method: samples and wall-clock summed over its steps;
+- the final policy on the *mixed* terrain, zero-shot (never trained on): how many episodes
+  cross the whole time without falling and the distance walked; the evaluation is stored
+  beside the run (``mixed_zero_shot.json``, tied to the policy's sha256) so the report can
+  be regenerated from committed run records without simulating again;
+- a GIF of each method's final policy on the mixed terrain (``gif=True``).
+
+The tables are a pure function of the run records (:func:`tables`), so regenerating the
+report from the same records gives byte-identical tables.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections import defaultdict
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +37,11 @@ import numpy as np
 
 from .errors import PlaidError
 
-#: Berseth et al. 2018, Table 2 (final policy, average reward) and Table 1 (forgetting)
+#: the paper's five tasks, in its order (section 6)
+PAPER_TASKS = ("flat", "incline", "steps", "slopes", "gaps")
+
+#: Berseth et al. 2018, Table 2 (final policy, average reward) and Table 1 (forgetting);
+#: the paper reports no table figures for Parallel (it appears in Figures 3-4 only)
 PAPER_FINAL = {
     "plaid": {"flat": 0.891, "incline": 0.800, "steps": 0.666, "slopes": 0.602, "gaps": 0.529},
     "tl_only": {"flat": 0.790, "incline": 0.662, "steps": 0.615, "slopes": 0.543, "gaps": 0.626},
@@ -43,18 +59,98 @@ PAPER_FORGETTING = {
     "multitasker": {"flat": -0.001, "incline": -0.053, "steps": -0.030, "slopes": 0.119,
                     "gaps": 0.0},
 }
+#: the averages as the paper prints them (its Table 1 averages are not the mean of its five
+#: columns; they are quoted, not recomputed)
+PAPER_AVERAGE = {
+    "final": {"plaid": 0.698, "tl_only": 0.647, "tl_only_distill": 0.723, "multitasker": 0.688},
+    "forgetting": {"plaid": 0.063, "tl_only": -0.147, "tl_only_distill": -0.024,
+                   "multitasker": 0.009},
+}
+#: the paper's ordering of PLAID against each baseline on the final policy (+1: PLAID
+#: higher), and where it comes from
+PAPER_ORDER = {
+    "multitasker": (+1, "Table 2 average 0.698 vs 0.688"),
+    "tl_only": (+1, "Table 2 average 0.698 vs 0.647"),
+    "tl_only_distill": (-1, "Table 2 average 0.698 vs 0.723"),
+    "parallel": (+1, "section 6.1: Parallel 'leading to a less skilled policy'; no table figure"),
+}
+#: display order of the methods (others follow, by name)
+METHOD_ORDER = ("plaid", "multitasker", "parallel", "tl_only", "tl_only_distill")
+MIXED_FILE = "mixed_zero_shot.json"
+
+# two-sided 95 % quantiles of Student's t by degrees of freedom (df = inf: 1.960)
+_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
+         9: 2.262, 10: 2.228, 12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042, 60: 2.000,
+         120: 1.980}
 
 
-def load_run(run_dir: Path) -> dict[str, Any]:
-    idx = run_dir / "index.json"
-    if not idx.exists():
-        raise PlaidError(f"{run_dir} is not a plaid run directory (no index.json); give "
-                         "directories like models/<curriculum>/<seed>")
-    from .runner.store import read_index
+def t975(df: float) -> float:
+    """Student's t 97.5 % quantile, interpolated linearly in 1/df between table points."""
+    if df <= 1:
+        return _T975[1]
+    keys = sorted(_T975)
+    if df >= keys[-1]:
+        a, b = keys[-1], math.inf
+        qa, qb = _T975[a], 1.960
+    else:
+        b = next(k for k in keys if k >= df)
+        if b == df:
+            return _T975[b]
+        a = max(k for k in keys if k < df)
+        qa, qb = _T975[a], _T975[b]
+    wa, wb, w = 1 / a, (0.0 if b == math.inf else 1 / b), 1 / df
+    return qb + (qa - qb) * (w - wb) / (wa - wb)
 
-    data = read_index(idx)  # the run store's reader: a damaged index is a clear error
-    return {"dir": run_dir, "curriculum": data.get("curriculum", run_dir.parent.name),
-            "seed": data.get("seed"), "steps": data["steps"]}
+
+def welch_interval(a: list[float], b: list[float]) -> tuple[float, float, float] | None:
+    """mean(a) - mean(b) and its 95 % Welch interval; None with fewer than 2 values a side."""
+    if len(a) < 2 or len(b) < 2:
+        return None
+    x, y = np.asarray(a, float), np.asarray(b, float)
+    diff = float(x.mean() - y.mean())
+    va, vb = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
+    se = math.sqrt(va + vb)
+    if se == 0.0:
+        return diff, diff, diff
+    df = (va + vb) ** 2 / ((va**2 / (len(x) - 1) if va else 0.0)
+                           + (vb**2 / (len(y) - 1) if vb else 0.0))
+    half = t975(df) * se
+    return diff, diff - half, diff + half
+
+
+def verdict(interval: tuple[float, float, float] | None, paper_sign: int, n: tuple[int, int]
+            ) -> str:
+    """reproduced / refuted / not separable, for a difference PLAID - baseline."""
+    if interval is None:
+        return (f"not separable: {min(n)} seed(s) on one side, an interval needs at least 2 "
+                "per method")
+    _, lo, hi = interval
+    if lo > 0 or hi < 0:
+        sign = 1 if lo > 0 else -1
+        return "reproduced" if sign == paper_sign else "refuted"
+    return f"not separable at {n[0]} vs {n[1]} seeds (the interval contains 0)"
+
+
+@dataclass
+class RunSummary:
+    """What the tables need from one run record."""
+
+    dir: Path
+    method: str
+    seed: Any
+    final_policy: str | None = None
+    final_sha: str | None = None
+    final: dict[str, dict] = field(default_factory=dict)  # task -> evaluation row
+    own: dict[str, float] = field(default_factory=dict)   # task -> avg reward after own training
+    samples: int = 0
+    wall_s: float = 0.0
+    steps: dict[str, dict] = field(default_factory=dict)
+    reward: str = "unknown"
+    mixed: dict | None = None
+
+    def average(self, tasks: list[str]) -> float | None:
+        vals = [self.final[t]["avg_reward"] for t in tasks if t in self.final]
+        return float(np.mean(vals)) if vals else None
 
 
 def _order(steps: dict[str, dict]) -> list[str]:
@@ -62,15 +158,281 @@ def _order(steps: dict[str, dict]) -> list[str]:
     return sorted(steps, key=lambda s: steps[s].get("started", ""))
 
 
-def curve(run: dict) -> list[dict]:
+def _local(run_dir: Path, artifact: str) -> Path:
+    """A step's file, found in its run directory whatever directory the run was made from."""
+    return run_dir / Path(artifact).name
+
+
+def _reward_preset(run_dir: Path, data: dict) -> str:
+    """The curriculum's reward preset, read from its file when the file is at hand."""
+    import yaml
+
+    name = str(data.get("file") or "")
+    root = run_dir.parent.parent.parent  # <root>/<runs>/<curriculum>/<seed>
+    for f in (Path(name), root / name, root / Path(name).name):
+        if name and f.is_file():
+            try:
+                doc = yaml.safe_load(f.read_text()) or {}
+                return str((doc.get("defaults") or {}).get("reward", "paper"))
+            except yaml.YAMLError:
+                break
+    return "unknown"
+
+
+def load_run(run_dir: Path) -> RunSummary:
+    """Read one run record (index, evaluation, stored mixed evaluation) into a summary."""
+    run_dir = Path(run_dir)
+    idx = run_dir / "index.json"
+    if not idx.exists():
+        raise PlaidError(f"{run_dir} is not a plaid run directory (no index.json); give "
+                         "directories like models/<curriculum>/<seed>")
+    from .runner.store import read_index
+
+    data = read_index(idx)  # the run store's reader: a damaged index is a clear error
+    steps = data["steps"]
+    s = RunSummary(dir=run_dir, method=str(data.get("curriculum", run_dir.parent.name)),
+                   seed=data.get("seed"), steps=steps, reward=_reward_preset(run_dir, data))
+    for sid in _order(steps):
+        rec = steps[sid]
+        if not rec.get("finished"):
+            continue
+        s.samples += int(rec.get("samples") or 0)
+        s.wall_s += float(rec.get("wall_time_s") or 0.0)
+        # a learn step's own figures, or those an inject step carries from its parent
+        if rec.get("kind") in ("learn", "inject"):
+            for task, r in (rec.get("evaluation") or {}).items():
+                s.own.setdefault(task, r["avg_reward"] if isinstance(r, dict) else float(r))
+    evals = [sid for sid in _order(steps) if steps[sid].get("kind") == "evaluate"
+             and steps[sid].get("finished")]
+    if evals:
+        f = _local(run_dir, steps[evals[-1]]["artifact"])
+        try:
+            res = json.loads(f.read_text())["results"]
+        except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+            raise PlaidError(f"{f}: cannot read the run's evaluation ({e}); rerun the "
+                             "evaluate step with `plaid run`") from None
+        s.final_policy, s.final_sha = res[-1]["policy"], res[-1].get("sha256")
+        s.final = {r["task"]: r for r in res if r["policy"] == s.final_policy}
+    s.mixed = _stored_mixed(s)
+    return s
+
+
+def _stored_mixed(s: RunSummary) -> dict | None:
+    f = s.dir / MIXED_FILE
+    if not f.exists() or s.final_sha is None:
+        return None
+    try:
+        data = json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if data.get("sha256") == s.final_sha else None  # stale: another policy
+
+
+def evaluate_mixed(s: RunSummary, episodes: int = 10, seconds: float = 60.0) -> dict:
+    """The final policy on the mixed terrain (zero-shot), stored beside the run record."""
+    from .evaluate import EVAL_SEED, evaluate
+    from .policy import artifact
+    from .sim.rewards import make_reward_config
+
+    pol, _ = artifact.load_policy(_local(s.dir, f"{s.final_policy}.pt"))
+    reward = make_reward_config(s.reward if s.reward != "unknown" else "paper")
+    r = evaluate(pol, "mixed", episodes=episodes, seconds=seconds, seed=EVAL_SEED,
+                 reward=reward)
+    fell = r["per_episode"]["fell"]
+    data = {"policy": s.final_policy, "sha256": s.final_sha, "task": "mixed",
+            "episodes": episodes, "seconds": seconds, "seed": EVAL_SEED, "reward": s.reward,
+            "avg_reward": round(r["avg_reward"], 4), "falls": int(sum(fell)),
+            "crossed": int(len(fell) - sum(fell)), "distance": round(r["distance"], 3),
+            "time_survived": round(r["time_survived"], 3),
+            "per_episode_distance": r["per_episode"]["distance"], "fell": fell}
+    tmp = s.dir / (MIXED_FILE + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    tmp.replace(s.dir / MIXED_FILE)
+    s.mixed = data
+    return data
+
+
+# ---------------------------------------------------------------------------------------
+# tables
+
+
+def _fmt(values: list[float], digits: int = 3) -> str:
+    """mean ± sample std (the mean alone for one value); digits=0: thousands separated."""
+    if not values:
+        return "—"
+    a = np.asarray(values, float)
+    spec = f",.{digits}f" if digits == 0 else f".{digits}f"
+    text = format(float(a.mean()), spec)
+    return text + (f" ± {format(float(a.std(ddof=1)), spec)}" if len(a) > 1 else "")
+
+
+def _methods(runs: list[RunSummary]) -> dict[str, list[RunSummary]]:
+    by: dict[str, list[RunSummary]] = defaultdict(list)
+    for r in sorted(runs, key=lambda r: (str(r.method), str(r.seed))):
+        by[r.method].append(r)
+    rank = {m: i for i, m in enumerate(METHOD_ORDER)}
+    return dict(sorted(by.items(), key=lambda kv: (rank.get(kv[0], len(rank)), kv[0])))
+
+
+def _tasks(runs: list[RunSummary]) -> list[str]:
+    extra = [t for r in runs for t in r.final if t not in PAPER_TASKS]
+    return list(PAPER_TASKS) + list(dict.fromkeys(extra))
+
+
+def _label(method: str, rs: list[RunSummary]) -> str:
+    return f"{method} ({len(rs)} seed{'s' if len(rs) != 1 else ''})"
+
+
+def _value_table(by, tasks, value, paper: dict, paper_avg: dict, digits: int = 3) -> list[str]:
+    """Rows: every method's mean ± std per task and of its per-seed task average."""
+    lines = ["| method | " + " | ".join(tasks) + " | average |",
+             "|---|" + "---|" * (len(tasks) + 1)]
+    for method, rs in by.items():
+        cells, avgs = [], []
+        for t in tasks:
+            cells.append(_fmt([v for r in rs if (v := value(r, t)) is not None], digits))
+        for r in rs:
+            per = [v for t in tasks if (v := value(r, t)) is not None]
+            if per:
+                avgs.append(float(np.mean(per)))
+        lines.append(f"| {_label(method, rs)} | " + " | ".join(cells) + f" | {_fmt(avgs, digits)} |")
+        if method in paper:
+            pv = [paper[method].get(t) for t in tasks]
+            lines.append(f"| {method} (paper, 5 seeds) | " + " | ".join(
+                "—" if v is None else f"{v:.3f}" for v in pv)
+                + f" | {paper_avg[method]:.3f} |")
+    return lines
+
+
+def _final(r: RunSummary, t: str) -> float | None:
+    return r.final[t]["avg_reward"] if t in r.final else None
+
+
+def _forgetting(r: RunSummary, t: str) -> float | None:
+    if t not in r.final or not r.own.get(t):
+        return None
+    return r.final[t]["avg_reward"] / r.own[t] - 1.0
+
+
+def _falls_table(by, tasks) -> list[str]:
+    lines = ["| method | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+    for method, rs in by.items():
+        cells = []
+        for t in tasks:
+            rows = [r.final[t] for r in rs if t in r.final]
+            if not rows:
+                cells.append("—")
+            elif len(rows) == 1:
+                cells.append(f"{rows[0]['falls']}/{rows[0]['episodes']}")
+            else:
+                cells.append(" ".join(f"{x['falls']}/{x['episodes']}" for x in rows))
+        lines.append(f"| {_label(method, rs)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _pairs_table(by, tasks) -> list[str]:
+    if "plaid" not in by:
+        return ["No PLAID runs among these: the pairwise comparison needs them."]
+    base = [a for r in by["plaid"] if (a := r.average(tasks)) is not None]
+    lines = ["| PLAID − baseline | difference | 95 % interval (Welch) | paper | reading |",
+             "|---|---|---|---|---|"]
+    for method, rs in by.items():
+        if method == "plaid":
+            continue
+        other = [a for r in rs if (a := r.average(tasks)) is not None]
+        if not base or not other:
+            continue
+        iv = welch_interval(base, other)
+        sign, source = PAPER_ORDER.get(method, (0, "the paper does not rank it"))
+        diff = float(np.mean(base) - np.mean(other))
+        ci = "—" if iv is None else f"[{iv[1]:+.3f}, {iv[2]:+.3f}]"
+        reading = ("the paper does not rank this pair" if sign == 0
+                   else verdict(iv, sign, (len(base), len(other))))
+        lines.append(f"| plaid − {method} | {diff:+.3f} | {ci} | "
+                     f"{'PLAID higher' if sign > 0 else 'PLAID lower' if sign < 0 else '—'} "
+                     f"({source}) | {reading} |")
+    return lines
+
+
+def _cost_table(by) -> list[str]:
+    lines = ["| method | samples | wall-clock (s) | training steps |", "|---|---|---|---|"]
+    big = {"parallel": " (five tasks from scratch: more samples by design)"}
+    for method, rs in by.items():
+        n = [sum(1 for s in r.steps.values() if s.get("kind") in ("learn", "distill"))
+             for r in rs]
+        lines.append(f"| {_label(method, rs)}{big.get(method, '')} | "
+                     f"{_fmt([r.samples for r in rs], 0)} | "
+                     f"{_fmt([r.wall_s for r in rs], 0)} | {_fmt(n, 0)} |")
+    return lines
+
+
+def _mixed_table(by) -> list[str]:
+    lines = ["| method | seed | crossed without falling | distance (m) | avg reward |",
+             "|---|---|---|---|---|"]
+    for method, rs in by.items():
+        for r in rs:
+            m = r.mixed
+            if m is None:
+                lines.append(f"| {method} | {r.seed} | not evaluated | — | — |")
+            else:
+                lines.append(f"| {method} | {r.seed} | {m['crossed']}/{m['episodes']} "
+                             f"({m['seconds']:g} s) | {m['distance']:.1f} | "
+                             f"{m['avg_reward']:.3f} |")
+    return lines
+
+
+def tables(all_runs: list[RunSummary]) -> str:
+    """Every table of the report, as Markdown: a pure function of the run records.
+
+    Runs whose ``evaluate`` step has not finished are listed but left out of the figures.
+    """
+    runs = [r for r in all_runs if r.final]
+    by, tasks = _methods(runs), _tasks(runs)
+    rewards = sorted({r.reward for r in runs})
+    ev = next((row for r in runs for row in r.final.values()), None)
+    setting = (f"{ev['episodes']} episodes x {ev['seconds']:g} s per task" if ev else
+               "no evaluation")
+    out = [f"Reward preset: {', '.join(rewards)}. Final policy: the policy each run's "
+           f"`evaluate` step evaluated, {setting}, on the evaluation seed. Mean ± sample std "
+           "over seeds; a method's average is the mean over its seeds of the per-seed mean "
+           "over tasks.", "",
+           "### Final policy: average reward per task (Table 2)", ""]
+    out += _value_table(by, tasks, _final, PAPER_FINAL, PAPER_AVERAGE["final"])
+    out += ["", "### Forgetting: final / own training − 1 (Table 1)", ""]
+    out += _value_table(by, tasks, _forgetting, PAPER_FORGETTING, PAPER_AVERAGE["forgetting"])
+    out += ["", "The paper's averages are quoted as printed (its Table 1 averages differ from "
+            "the mean of its five columns)."]
+    out += ["", "### Falls of the final policy (per seed)", ""]
+    out += _falls_table(by, tasks)
+    out += ["", "### PLAID against each baseline (difference of the average final reward)", ""]
+    out += _pairs_table(by, tasks)
+    out += ["", "### Cost (summed over each run's steps, reused steps included)", ""]
+    out += _cost_table(by)
+    out += ["", "### Mixed terrain, zero-shot", ""]
+    out += _mixed_table(by)
+    out += ["", "### Runs", "", "| method | seed | run record | final policy | sha256 |",
+            "|---|---|---|---|---|"]
+    for method, rs in _methods(all_runs).items():
+        for r in rs:
+            final = f"`{r.final_policy}`" if r.final else "unfinished: left out"
+            out.append(f"| {method} | {r.seed} | `{r.dir.as_posix()}` | {final} | "
+                       f"{(r.final_sha or '—')[:12]} |")
+    return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------------------------
+# curves and the report file
+
+
+def curve(run: RunSummary) -> list[dict]:
     """Training rows over the run's learn/distill steps in order: cumulative samples,
     the step, its phase, and the metrics row (``charts/avg_reward[/<task>]``)."""
     out, offset = [], 0.0
-    for sid in _order(run["steps"]):
-        rec = run["steps"][sid]
+    for sid in _order(run.steps):
+        rec = run.steps[sid]
         if rec.get("kind") not in ("learn", "distill") or not rec.get("finished"):
             continue
-        f = Path(rec["artifact"]).with_suffix("")
+        f = _local(run.dir, rec["artifact"]).with_suffix("")
         metrics = f.with_name(f.name + ".metrics.jsonl")
         if not metrics.exists():
             continue
@@ -104,143 +466,95 @@ def _phases(c: list[dict]) -> list[tuple[float, float, str]]:
     return [(a, b, ph) for a, b, ph, _ in spans]
 
 
-def final_and_own(run: dict) -> tuple[dict[str, float], dict[str, float]]:
-    """Final policy's average reward per task, and each task's own-training figure."""
-    final: dict[str, float] = {}
-    evals = [s for s in _order(run["steps"]) if run["steps"][s].get("kind") == "evaluate"
-             and run["steps"][s].get("finished")]
-    if evals:
-        res = json.loads(Path(run["steps"][evals[-1]]["artifact"]).read_text())["results"]
-        last_policy = res[-1]["policy"]
-        final = {r["task"]: r["avg_reward"] for r in res if r["policy"] == last_policy}
-    own: dict[str, float] = {}
-    for sid in _order(run["steps"]):
-        rec = run["steps"][sid]
-        # a learn step's own figures, or those an inject step carries from its parent
-        if rec.get("kind") in ("learn", "inject") and rec.get("finished"):
-            for task, r in (rec.get("evaluation") or {}).items():
-                own.setdefault(task, r["avg_reward"] if isinstance(r, dict) else float(r))
-    return final, own
-
-
-def _mean_std(values: list[float]) -> str:
-    if not values:
-        return "—"
-    a = np.array(values)
-    return f"{a.mean():.3f}" + (f" ± {a.std():.3f}" if len(a) > 1 else "")
-
-
-def _method(curriculum: str) -> str:
-    return curriculum.replace("-", "_")
-
-
-def make_report(run_dirs: list[Path], out: Path, gif: bool = True) -> Path:
+def plot_curves(by: dict[str, list[RunSummary]], path: Path) -> None:
+    """Per-task learning curves, mean ± std over seeds; each method's distillation phases
+    drawn as a bar of its colour under the axis."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    runs = [load_run(Path(d)) for d in run_dirs]
-    by_method: dict[str, list[dict]] = defaultdict(list)
-    for r in runs:
-        by_method[r["curriculum"]].append(r)
-    out.mkdir(parents=True, exist_ok=True)
-    lines = ["# plaid report", "", f"Runs: {', '.join(str(r['dir']) for r in runs)}", ""]
-
-    # learning curves: one panel per task, one line per method (mean ± std over seeds);
-    # the first method's distillation phases shaded orange (the paper's Figure 3)
-    curves = {m: [curve(r) for r in rs] for m, rs in by_method.items()}
-    all_tasks = []
-    for cs in curves.values():
-        for c in cs:
-            for p in c:
-                for k in p["row"]:
-                    if k.startswith("charts/avg_reward/") and k[18:] not in all_tasks:
-                        all_tasks.append(k[18:])
-    n = max(len(all_tasks), 1)
-    fig, axes = plt.subplots(1, n, figsize=(4.5 * n, 3.5), squeeze=False, sharex=True)
+    curves = {m: [curve(r) for r in rs] for m, rs in by.items()}
+    tasks = [t for t in _tasks([r for rs in by.values() for r in rs])
+             if any(len(_task_series(c, t)[0]) for cs in curves.values() for c in cs)]
+    n = max(len(tasks), 1)
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.8 * rows), squeeze=False)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for ax, task in zip(axes[0], all_tasks):
+    for ax, task in zip(axes.flat, tasks):
         for k, (method, cs) in enumerate(curves.items()):
-            series = [_task_series(c, task) for c in cs]
-            series = [(x, y) for x, y in series if len(x)]
+            series = [s for s in (_task_series(c, task) for c in cs) if len(s[0])]
             if not series:
                 continue
             col = colours[k % len(colours)]
-            if k == 0:
-                for a, b, ph in _phases(cs[0]):
-                    if ph == "distill":
-                        ax.axvspan(a, b, color="tab:orange", alpha=0.12, lw=0)
-            xmax = min(x[-1] for x, _ in series)
-            grid = np.linspace(min(x[0] for x, _ in series), xmax, 200)
+            grid = np.linspace(max(x[0] for x, _ in series), min(x[-1] for x, _ in series), 200)
             ys = np.array([np.interp(grid, x, y) for x, y in series])
             ax.plot(grid, ys.mean(0), color=col, lw=1.2, label=f"{method} ({len(series)})")
             if len(series) > 1:
-                ax.fill_between(grid, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0),
-                                color=col, alpha=0.2)
-        ax.set(title=task, xlabel="samples (cumulative over the curriculum)",
+                ax.fill_between(grid, ys.mean(0) - ys.std(0, ddof=1),
+                                ys.mean(0) + ys.std(0, ddof=1), color=col, alpha=0.2, lw=0)
+            for a, b, ph in _phases(cs[0]):
+                if ph == "distill":
+                    ax.plot([a, b], [0.02 + 0.025 * k] * 2, color=col, lw=3,
+                            solid_capstyle="butt")
+        ax.set(title=task, xlabel="samples (cumulative over the method's chain)",
                ylabel="average reward", ylim=(0, 1))
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower right", fontsize=8)
+        ax.legend(loc="center right", fontsize=7)
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.axis("off")
     fig.tight_layout()
-    fig.savefig(out / "learning_curves.png", dpi=100)
+    fig.savefig(path, dpi=90, metadata={"Software": None})
     plt.close(fig)
-    lines += ["## Learning curves", "",
-              "Average reward of the training episodes on each task (per step over the 256-step "
-              "limit, a fall counting 0 for the rest), mean ± std over seeds (run count in the "
-              "legend); orange background: distillation phases of the first method.", "",
-              "![learning curves](learning_curves.png)", ""]
 
-    # final-policy and forgetting tables
-    tasks: list[str] = []
-    finals, forgets = {}, {}
-    for method, rs in by_method.items():
-        per_task, per_forget = defaultdict(list), defaultdict(list)
-        for r in rs:
-            final, own = final_and_own(r)
-            for t, v in final.items():
-                per_task[t].append(v)
-                if own.get(t):
-                    per_forget[t].append(v / own[t] - 1.0)
-                if t not in tasks:
-                    tasks.append(t)
-        finals[method], forgets[method] = per_task, per_forget
-    for title, table, paper in (("Final policy: average reward per task (Table 2)", finals,
-                                 PAPER_FINAL),
-                                ("Forgetting: relative change vs the task's own training "
-                                 "(Table 1)", forgets, PAPER_FORGETTING)):
-        lines += [f"## {title}", "", "| method | " + " | ".join(tasks) + " | average |",
-                  "|---|" + "---|" * (len(tasks) + 1)]
-        for method, per_task in table.items():
-            means = [float(np.mean(per_task[t])) for t in tasks if per_task.get(t)]
-            lines.append(f"| {method} | " + " | ".join(_mean_std(per_task.get(t, []))
-                                                     for t in tasks)
-                         + f" | {np.mean(means):.3f} |" if means else f"| {method} | — |")
-            pm = paper.get(_method(method))
-            if pm:
-                vals = [pm.get(t) for t in tasks]
-                known = [v for v in vals if v is not None]
-                lines.append(f"| {method} (paper) | " + " | ".join(
-                    "—" if v is None else f"{v:.3f}" for v in vals)
-                    + (f" | {np.mean(known):.3f} |" if known else " | — |"))
-        lines.append("")
 
+def make_report(run_dirs: list[Path], out: Path, gif: bool = True, mixed: bool = False,
+                mixed_episodes: int = 10, mixed_seconds: float = 60.0,
+                name: str = "report.md") -> Path:
+    """Write ``out/<name>`` with the curves, the tables and (``gif``) the mixed GIFs.
+
+    mixed: evaluate the final policies on the mixed terrain where no stored evaluation of
+    that policy exists yet (stored beside each run record); without it, only stored ones
+    are shown.
+    """
+    runs = [load_run(Path(d)) for d in run_dirs]
+    if mixed:
+        for r in runs:
+            if r.mixed is None and r.final_policy is not None:
+                evaluate_mixed(r, mixed_episodes, mixed_seconds)
+    by = _methods(runs)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_curves(by, out / "learning_curves.png")
+    lines = ["# plaid report", "",
+             "Made by `plaid report` from the run records below; the tables are computed "
+             "from their `index.json` and evaluation files.", "",
+             "## Learning curves", "",
+             "Average reward of the training episodes on each task (per step over the "
+             "256-step limit, a fall counting 0 for the rest), mean ± std over seeds (run "
+             "count in the legend), against the samples each method had used so far; the "
+             "bars at the bottom mark each method's distillation phases (first seed).", "",
+             "![learning curves](learning_curves.png)", "", "## Tables", "",
+             tables(runs)]
     if gif:
-        from .policy import artifact
-        from .policy.playback import render_policy
-
-        lines += ["## Final policies on the mixed terrain", ""]
-        for method, rs in by_method.items():
-            r = rs[0]
-            finals_ = [s for s in _order(r["steps"]) if r["steps"][s].get("kind") in
-                       ("learn", "distill", "inject") and r["steps"][s].get("finished")]
-            if not finals_:
-                continue
-            pol, _ = artifact.load_policy(r["steps"][finals_[-1]]["artifact"])
-            name = f"{method}_mixed.gif"
-            render_policy(pol, out / name, task="mixed", seconds=8.0, seed=0)
-            lines += [f"{method} (`{finals_[-1]}`, seed {r['seed']}):", "", f"![{method}]({name})",
-                      ""]
-    md = out / "report.md"
+        lines += _gifs(by, out)
+    md = out / name
     md.write_text("\n".join(lines) + "\n")
     return md
+
+
+def _gifs(by: dict[str, list[RunSummary]], out: Path) -> list[str]:
+    from .policy import artifact
+    from .policy.playback import render_policy
+
+    lines = ["## Final policies on the mixed terrain", ""]
+    for method, rs in by.items():
+        r = rs[0]
+        if r.final_policy is None:
+            continue
+        pol, _ = artifact.load_policy(_local(r.dir, f"{r.final_policy}.pt"))
+        gif_name = f"{method}_mixed.gif"
+        render_policy(pol, out / gif_name, task="mixed", seconds=8.0, seed=0)
+        lines += [f"{method} (`{r.final_policy}`, seed {r.seed}):", "",
+                  f"![{method}]({gif_name})", ""]
+    return lines

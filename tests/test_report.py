@@ -1,0 +1,204 @@
+"""The comparison report: its tables are computed from run records, and regenerate exactly.
+
+The fixture (tests/fixtures/report) holds real smoke-budget run records of two strategies
+and two seeds; the expected figures here are recomputed from its JSON files independently
+of the report's code.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plaid_cli import report
+from plaid_cli.errors import PlaidError
+
+FIXTURE = Path(__file__).parent / "fixtures" / "report"
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _runs(base: Path) -> list[Path]:
+    return sorted(base.glob("runs/*/*"))
+
+
+def _eval_rows(run: Path) -> dict[str, dict]:
+    res = json.loads((run / "eval.json").read_text())["results"]
+    last = res[-1]["policy"]
+    return {r["task"]: r for r in res if r["policy"] == last}
+
+
+def _own(run: Path) -> dict[str, float]:
+    idx = json.loads((run / "index.json").read_text())["steps"]
+    own: dict[str, float] = {}
+    for sid in sorted(idx, key=lambda s: idx[s]["started"]):
+        rec = idx[sid]
+        if rec["kind"] in ("learn", "inject"):
+            for t, r in (rec.get("evaluation") or {}).items():
+                own.setdefault(t, r["avg_reward"])
+    return own
+
+
+def _cell(values: list[float]) -> str:
+    a = np.array(values)
+    return f"{a.mean():.3f} ± {a.std(ddof=1):.3f}"
+
+
+def _row(md: str, label: str) -> list[str]:
+    for line in md.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] == label:
+            return cells[1:]
+    raise AssertionError(f"no row {label!r} in:\n{md}")
+
+
+def _section(md: str, heading: str) -> str:
+    return md.split(heading, 1)[1].split("###", 1)[0]
+
+
+def test_final_and_forgetting_tables_are_computed_from_the_records():
+    md = report.tables([report.load_run(r) for r in _runs(FIXTURE)])
+    for method in ("plaid", "multitasker"):
+        runs = sorted((FIXTURE / "runs" / method).glob("*"))
+        evals = [_eval_rows(r) for r in runs]
+        owns = [_own(r) for r in runs]
+        final = _row(_section(md, "Table 2"), f"{method} (2 seeds)")
+        forget = _row(_section(md, "Table 1"), f"{method} (2 seeds)")
+        for k, task in enumerate(report.PAPER_TASKS):
+            if task not in evals[0]:
+                assert final[k] == "—" and forget[k] == "—"
+                continue
+            assert final[k] == _cell([e[task]["avg_reward"] for e in evals])
+            assert forget[k] == _cell([e[task]["avg_reward"] / o[task] - 1
+                                       for e, o in zip(evals, owns)])
+        per_seed = [np.mean([e[t]["avg_reward"] for t in e]) for e in evals]
+        assert final[-1] == _cell(per_seed)
+        falls = _row(_section(md, "Falls"), f"{method} (2 seeds)")
+        assert falls[0] == " ".join(f"{e['flat']['falls']}/{e['flat']['episodes']}"
+                                    for e in evals)
+
+
+def test_paper_rows_cover_all_five_tasks_when_the_runs_cover_two():
+    md = report.tables([report.load_run(r) for r in _runs(FIXTURE)])
+    assert _row(_section(md, "Table 2"), "plaid (paper, 5 seeds)") == [
+        "0.891", "0.800", "0.666", "0.602", "0.529", "0.698"]
+    assert _row(_section(md, "Table 1"), "multitasker (paper, 5 seeds)") == [
+        "-0.001", "-0.053", "-0.030", "0.119", "0.000", "0.009"]
+
+
+def test_a_changed_record_changes_the_table(tmp_path):
+    base = tmp_path / "fx"
+    shutil.copytree(FIXTURE, base)
+    f = base / "runs" / "plaid" / "0" / "eval.json"
+    data = json.loads(f.read_text())
+    for r in data["results"]:
+        if r["task"] == "flat":
+            r["avg_reward"] = 0.5
+    f.write_text(json.dumps(data))
+    before = report.tables([report.load_run(r) for r in _runs(FIXTURE)])
+    after = report.tables([report.load_run(r) for r in _runs(base)])
+    other = _eval_rows(base / "runs" / "plaid" / "1")["flat"]["avg_reward"]
+    assert _row(_section(after, "Table 2"), "plaid (2 seeds)")[0] == _cell([0.5, other])
+    assert _row(_section(before, "Table 2"), "plaid (2 seeds)")[0] != _cell([0.5, other])
+
+
+def test_the_report_regenerates_byte_for_byte(tmp_path):
+    dirs = _runs(FIXTURE)
+    a = report.make_report(dirs, tmp_path / "a", gif=False, name="README.md")
+    b = report.make_report(dirs, tmp_path / "b", gif=False, name="README.md")
+    assert a.read_bytes() == b.read_bytes()
+    assert (tmp_path / "a" / "learning_curves.png").stat().st_size > 10_000
+    assert report.tables([report.load_run(d) for d in dirs]) in a.read_text()
+
+
+def test_the_pairwise_reading_is_welch_on_the_per_seed_averages():
+    md = report.tables([report.load_run(r) for r in _runs(FIXTURE)])
+    avg = {m: [float(np.mean([e[t]["avg_reward"] for e in [_eval_rows(r)] for t in e]))
+               for r in sorted((FIXTURE / "runs" / m).glob("*"))]
+           for m in ("plaid", "multitasker")}
+    diff, lo, hi = report.welch_interval(avg["plaid"], avg["multitasker"])
+    cells = _row(_section(md, "PLAID against"), "plaid − multitasker")
+    assert cells[0] == f"{diff:+.3f}"
+    assert cells[1] == f"[{lo:+.3f}, {hi:+.3f}]"
+    assert cells[3] == report.verdict((diff, lo, hi), +1, (2, 2))
+
+
+def test_welch_interval_by_hand():
+    # equal variances (1) and sizes (3): se = sqrt(2/3), df = 4, t = 2.776
+    diff, lo, hi = report.welch_interval([1, 2, 3], [4, 5, 6])
+    half = 2.776 * math.sqrt(2 / 3)
+    assert diff == pytest.approx(-3.0)
+    assert (lo, hi) == (pytest.approx(-3 - half), pytest.approx(-3 + half))
+    assert report.verdict((diff, lo, hi), +1, (3, 3)) == "refuted"
+    assert report.verdict((diff, lo, hi), -1, (3, 3)) == "reproduced"
+    assert report.verdict((0.1, -0.2, 0.4), +1, (3, 3)).startswith("not separable")
+    assert report.welch_interval([1.0], [2.0, 3.0]) is None
+    assert report.verdict(None, +1, (1, 2)).startswith("not separable")
+
+
+def test_t_quantiles_match_the_table_and_fall_with_df():
+    assert report.t975(4) == 2.776 and report.t975(1) == 12.706
+    assert report.t975(1e9) == pytest.approx(1.960, abs=1e-3)
+    qs = [report.t975(df) for df in np.linspace(1, 200, 400)]
+    assert all(a >= b for a, b in zip(qs, qs[1:]))
+    assert 3.182 > report.t975(3.5) > 2.776
+
+
+def test_a_stored_mixed_evaluation_shows_only_for_its_own_policy(tmp_path):
+    base = tmp_path / "fx"
+    shutil.copytree(FIXTURE, base)
+    run = base / "runs" / "plaid" / "0"
+    sha = _eval_rows(run)["flat"]["sha256"]
+    stored = {"sha256": sha, "episodes": 4, "seconds": 60, "crossed": 3, "falls": 1,
+              "distance": 41.25, "avg_reward": 0.7}
+    (run / report.MIXED_FILE).write_text(json.dumps(stored))
+    (base / "runs" / "plaid" / "1" / report.MIXED_FILE).write_text(
+        json.dumps({**stored, "sha256": "0" * 64}))  # made for another policy: ignored
+    md = report.tables([report.load_run(r) for r in _runs(base)])
+    mixed = _section(md, "Mixed terrain")
+    assert "| plaid | 0 | 3/4 (60 s) | 41.2 | 0.700 |" in mixed
+    assert "| plaid | 1 | not evaluated | — | — |" in mixed
+
+
+def test_unfinished_runs_are_listed_but_left_out(tmp_path):
+    base = tmp_path / "fx"
+    shutil.copytree(FIXTURE, base)
+    idx = base / "runs" / "multitasker" / "1" / "index.json"
+    data = json.loads(idx.read_text())
+    del data["steps"]["eval"]["finished"]
+    idx.write_text(json.dumps(data))
+    md = report.tables([report.load_run(r) for r in _runs(base)])
+    assert _row(_section(md, "Table 2"), "multitasker (1 seed)")
+    assert "unfinished: left out" in _section(md, "### Runs")
+
+
+def test_a_directory_without_a_run_record_is_a_clear_error(tmp_path):
+    with pytest.raises(PlaidError, match="not a plaid run directory"):
+        report.load_run(tmp_path)
+
+
+def test_the_committed_results_regenerate_from_the_committed_run_records():
+    """docs/results/README.md holds exactly the tables its run records give today."""
+    readme = ROOT / "docs" / "results" / "README.md"
+    if not readme.exists():
+        pytest.skip("no docs/results/README.md in this checkout")
+    text = readme.read_text()
+    runs = re.findall(r"^\| \S+ \| \S+ \| `([^`]+)` \|", text.split("### Runs", 1)[1], re.M)
+    assert runs, "the results page lists no run records"
+    missing = [r for r in runs if not (ROOT / r / "index.json").exists()]
+    if missing:
+        pytest.skip(f"run records not in this checkout: {missing}")
+    import os
+
+    cwd = os.getcwd()
+    os.chdir(ROOT)  # the page names its runs relative to the project root
+    try:
+        md = report.tables([report.load_run(Path(r)) for r in runs])
+    finally:
+        os.chdir(cwd)
+    assert md in text

@@ -41,39 +41,6 @@ class DAG(Generic[N]):
             self._children[before].append(after)
             self._parents[after].append(before)
 
-    def __contains__(self, node: object) -> bool:
-        return node in self._children
-
-    def __iter__(self):
-        return iter(self._children)
-
-    def __len__(self) -> int:
-        return len(self._children)
-
-    @property
-    def nodes(self) -> list[N]:
-        return list(self._children)
-
-    @property
-    def edges(self) -> list[tuple[N, N]]:
-        return [(a, b) for a, bs in self._children.items() for b in bs]
-
-    def parents(self, node: N) -> list[N]:
-        return list(self._parents[node])
-
-    def children(self, node: N) -> list[N]:
-        return list(self._children[node])
-
-    def ancestors(self, node: N) -> set[N]:
-        out: set[N] = set()
-        todo = list(self._parents[node])
-        while todo:
-            n = todo.pop()
-            if n not in out:
-                out.add(n)
-                todo.extend(self._parents[n])
-        return out
-
     def find_cycle(self) -> list[N] | None:
         """A cycle as a path ``[a, b, ..., a]`` following edges, or None if acyclic."""
         white, grey, black = 0, 1, 2

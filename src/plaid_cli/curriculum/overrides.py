@@ -32,8 +32,11 @@ from typing import Any
 from pydantic import ValidationError
 
 from ..errors import ConfigError
-from .load import SourceMap, did_you_mean, explain_validation, validate_curriculum
-from .schema import Curriculum
+from .fields import BUDGET_KINDS
+from .load import validate_curriculum
+from .schema import Curriculum, presets_of
+from .source import Site, SourceMap, did_you_mean, explain_validation
+from .specs import SPECS, Step, unknown_budget
 
 GLOBAL_KEYS: dict[str, tuple[str, ...]] = {
     "budget": ("defaults", "budget"),
@@ -44,13 +47,9 @@ GLOBAL_KEYS: dict[str, tuple[str, ...]] = {
     "episodes": ("defaults", "eval", "episodes"),
     "seconds": ("defaults", "eval", "seconds"),
 }
-STEP_KEYS: dict[str, tuple[str, ...]] = {
-    "learn": ("budget", "reward", "learner"),
-    "distill": ("budget", "reward"),
-    "evaluate": ("episodes", "seconds", "reward"),
-    "inject": ("init",),
-}
-_SETTING_KINDS = ("learn", "distill")
+STEP_KEYS: dict[str, tuple[str, ...]] = {kind: spec.override_keys for kind, spec in SPECS.items()}
+"""The keys ``STEP.KEY`` may set for each kind of step (besides its settings)."""
+_SETTING_KINDS = tuple(kind for kind, spec in SPECS.items() if spec.trains)
 
 SettingFields = Mapping[str, Collection[str]]
 """``{"ppo": {...}, "ptd": {...}, "distill": {...}}``: the setting names of each learner."""
@@ -203,12 +202,37 @@ def apply_overrides(
     return _validate(data, src), per_step
 
 
-def override_step(step, overrides: list[Override], learner: str,
-                  setting_fields: SettingFields | None,
-                  validate_settings: Callable[[str, dict], Any] | None):
-    """``step`` (a schema Step) with its own overrides applied, validated like the file."""
-    from .schema import Step
+def override_steps(items: list[tuple[Step, Site]], cur: Curriculum,
+                   step_overrides: Mapping[str, list[Override]],
+                   setting_fields: SettingFields | None,
+                   validate_settings: Callable[[str, dict], Any] | None
+                   ) -> list[tuple[Step, Site]]:
+    """The (explicit or expanded) steps with the per-step overrides of
+    :func:`apply_overrides` applied; an unknown step or budget is an error naming the flag."""
+    ids = [s.id for s, _ in items]
+    for sid, ovs in step_overrides.items():
+        if sid not in ids:
+            raise ConfigError(f"{ovs[0].text}: unknown step {sid!r}{did_you_mean(sid, ids)}; "
+                              f"the steps are {', '.join(ids)}")
+    presets = presets_of(cur)
+    for ovs in step_overrides.values():
+        for o in ovs:
+            if o.key == "budget" and isinstance(o.value, str) and o.value not in presets \
+                    and o.value not in BUDGET_KINDS:
+                raise ConfigError(f"{o.text}: {unknown_budget(o.value, presets)}")
+    out = []
+    for step, site in items:
+        if step.id in step_overrides:
+            step = override_step(step, step_overrides[step.id], cur.defaults.learner,
+                                 setting_fields, validate_settings)
+        out.append((step, site))
+    return out
 
+
+def override_step(step: Step, overrides: list[Override], learner: str,
+                  setting_fields: SettingFields | None,
+                  validate_settings: Callable[[str, dict], Any] | None) -> Step:
+    """``step`` (a schema Step) with its own overrides applied, validated like the file."""
     kind = step.kind
     if kind == "learn" and step.spec.learner is not None:
         learner = step.spec.learner

@@ -2,9 +2,9 @@
 
 A step's fingerprint is the sha256 of canonical JSON of what determines its result: its
 kind, its ``params`` with every policy reference replaced by what it points at (a parent
-step's fingerprint, or an input file's content sha256), and :data:`FORMAT_VERSION`. Step
-ids, descriptions and where a file lives are metadata and do not count, so renaming a step
-or moving a file with the same bytes keeps every cache (sqlmesh's data/metadata split).
+step's fingerprint, or an input file's content sha256), and :data:`FINGERPRINT_VERSION`.
+Step ids, descriptions and where a file lives are metadata and do not count, so renaming a
+step or moving a file with the same bytes keeps every cache (sqlmesh's data/metadata split).
 
 A store remembers what ran (see :class:`Store`); :func:`plan` compares each step against
 its record and gives one reason per step: ``missing`` (never run), ``settings changed``
@@ -25,11 +25,9 @@ from typing import Any, Protocol
 
 from .compile import CompiledStep
 
-FORMAT_VERSION = 1
-"""Bump when the meaning of a fingerprinted param changes, so old results rerun."""
-
-REASONS = ("missing", "settings changed", "parent changed", "incomplete", "artifact missing",
-           "artifact changed on disk", "reused", "blocked", "cached")
+FINGERPRINT_VERSION = 1
+"""Bump when the meaning of a fingerprinted param changes, so old results rerun (hashed as
+``"format"``; not the policy file format, ``plaid_cli.policy.artifact.FORMAT_VERSION``)."""
 
 
 class Store(Protocol):
@@ -72,7 +70,9 @@ class PlannedStep:
     step: CompiledStep
     fingerprint: str
     status: str  # "run" | "skip" | "blocked"
-    reason: str  # one of REASONS
+    # missing, settings changed, parent changed, incomplete, artifact missing, artifact
+    # changed on disk, reused, blocked or cached
+    reason: str
     detail: str = ""  # for people: what changed, which parent, which file
     params_fingerprint: str = ""
     parent_fingerprints: dict[str, str] = field(default_factory=dict)
@@ -137,7 +137,7 @@ def _substitute(value: Any, parents: Mapping[str, str], files: Mapping[str, str 
 def fingerprint_parts(
     step: CompiledStep,
     parent_fingerprints: Mapping[str, str],
-    format_version: int = FORMAT_VERSION,
+    format_version: int = FINGERPRINT_VERSION,
     root: str | Path | None = None,
     hash_file: Callable[[Path], str | None] = file_sha256,
 ) -> Fingerprint:
@@ -162,7 +162,7 @@ def fingerprint_parts(
 def fingerprint(
     step: CompiledStep,
     parent_fingerprints: Mapping[str, str],
-    format_version: int = FORMAT_VERSION,
+    format_version: int = FINGERPRINT_VERSION,
     root: str | Path | None = None,
 ) -> str:
     """sha256 hex of (kind, result-determining params, parents' fingerprints, input file
@@ -177,7 +177,7 @@ def plan(
     compiled: Iterable[CompiledStep],
     store: Store,
     root: str | Path | None = None,
-    format_version: int = FORMAT_VERSION,
+    format_version: int = FINGERPRINT_VERSION,
 ) -> list[PlannedStep]:
     """Each step (in the given topological order) with its fingerprint, status and reason."""
     out: list[PlannedStep] = []

@@ -102,12 +102,13 @@ def evaluate_files(policies: list[tuple[str, Path]], tasks: list, episodes: int,
 # handlers
 # ----------------------------------------------------------------------------------------
 def _train(job: StepJob, on_update: OnUpdate) -> dict[str, Any]:
+    from ..curriculum.specs import SPECS
     from ..learn.train import TrainConfig, paths, train
     from ..sim.rewards import make_reward_config
 
     p, out = job.params, Path(job.artifact)
     learn = job.kind == "learn"
-    init_ref = p.get("from") if learn else p.get("init")
+    init_ref = p.get(SPECS[job.kind].start_param)  # learn: "from", distill: "init"
     cfg = TrainConfig(
         out=out, tasks=[_task(t) for t in p.get("tasks", [])],
         algo=p.get("learner", "ppo") if learn else "distill",
@@ -165,12 +166,13 @@ def _reuse(job: StepJob) -> dict[str, Any]:
     import shutil
 
     from ..curriculum.plan import file_sha256
+    from ..curriculum.specs import SPECS
 
     src, out = Path(job.reuse_from), Path(job.artifact)
     rec = job.extra.get("origin_record", {})
     out.parent.mkdir(parents=True, exist_ok=True)
     pairs = [(src, out)]
-    if job.kind in ("learn", "distill"):
+    if job.kind in SPECS and SPECS[job.kind].trains:  # learn, distill: metrics files too
         from ..learn.train import paths
 
         for key in ("jsonl", "csv"):

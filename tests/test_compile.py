@@ -1,13 +1,12 @@
-"""The curriculum DSL: loading with positions, strategy expansion, compile errors,
-fingerprints and plans (issue 5). Pure Python: no torch, no simulator."""
+"""Compiling a curriculum (issue 5): the shipped curricula, strategy expansion, defaults,
+reference and feature checks with located errors, and a property over mutated files. Pure
+Python: no torch, no simulator."""
 
 from __future__ import annotations
 
 import copy
-import re
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import yaml
@@ -19,70 +18,15 @@ from plaid_cli.curriculum import (
     CycleError,
     MemoryStore,
     compile_curriculum,
-    dot,
-    fingerprint,
     load_curriculum,
-    loads,
-    mermaid,
     plan,
 )
-from plaid_cli.errors import ConfigError
 from plaid_cli.curriculum.schema import BUILTIN_BUDGETS
+from plaid_cli.errors import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ["plaid", "multitasker", "parallel", "tl_only", "quickstart"]
-
-BASE = """\
-version: 1
-description: a small explicit curriculum
-defaults:
-  budget: smoke
-tasks:
-  steep: {terrain: incline, params: {angle_min_deg: 25, angle_max_deg: 30}}
-steps:
-  - id: flat
-    learn: {task: flat}
-  - id: flat-sighted
-    inject: {from: flat, features: [terrain]}
-  - id: incline
-    learn: {task: steep, from: flat-sighted, budget: transfer}
-  - id: flat+incline
-    distill: {experts: {flat: flat-sighted, steep: incline}, init: incline}
-  - id: eval
-    evaluate: {policies: [flat+incline, flat], tasks: [flat, steep]}
-"""
+from curriculum_helpers import BASE, ROOT, SHIPPED, by_id, compile_text, error_of, line_of
 
 
-def write(tmp_path: Path, text: str, name: str = "c.yaml") -> Path:
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
-def compile_text(tmp_path: Path, text: str, **kw):
-    return compile_curriculum(load_curriculum(write(tmp_path, text)), **kw)
-
-
-def error_of(tmp_path: Path, text: str, **kw) -> str:
-    with pytest.raises(ConfigError) as info:
-        compile_text(tmp_path, text, **kw)
-    msg = str(info.value)
-    assert "\n" not in msg and "Traceback" not in msg, msg  # one paragraph
-    return msg
-
-
-def line_of(text: str, needle: str) -> int:
-    """1-based line of the first line containing needle."""
-    return next(i for i, ln in enumerate(text.splitlines(), 1) if needle in ln)
-
-
-def by_id(steps):
-    return {s.id: s for s in steps}
-
-
-# ----------------------------------------------------------------------------------------
-# shipped curricula
-# ----------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_curricula_load_compile_and_plan(name):
     cur = load_curriculum(ROOT / "curricula" / f"{name}.yaml")
@@ -127,9 +71,6 @@ def test_quickstart_is_small_and_starts_from_shipped_walker():
     assert s["eval"].params["episodes"] == 5 and s["eval"].params["seconds"] == 10.0
 
 
-# ----------------------------------------------------------------------------------------
-# strategies
-# ----------------------------------------------------------------------------------------
 def strategy(tmp_path, name, order="[flat, incline, steps]", extra=""):
     text = f"version: 1\nstrategy: {name}\norder: {order}\ndefaults: {{budget: quick}}\n{extra}"
     return compile_text(tmp_path, text)
@@ -229,9 +170,6 @@ def test_strategy_unknown_task_in_order(tmp_path):
     assert "unknown task 'inclne'" in msg and "did you mean 'incline'" in msg
 
 
-# ----------------------------------------------------------------------------------------
-# compile details
-# ----------------------------------------------------------------------------------------
 def test_explicit_compile_resolves_defaults(tmp_path):
     steps = compile_text(tmp_path, BASE)
     s = by_id(steps)
@@ -297,47 +235,6 @@ def test_compiler_imports_no_torch_or_mujoco():
     assert out.strip() == "[]"
 
 
-# ----------------------------------------------------------------------------------------
-# errors: file:line:col, step and field, what was expected
-# ----------------------------------------------------------------------------------------
-def test_yaml_syntax_error(tmp_path):
-    text = BASE.replace("learn: {task: flat}", "learn: {task: flat")
-    msg = error_of(tmp_path, text)
-    assert re.match(rf"{re.escape(str(tmp_path / 'c.yaml'))}:\d+:\d+: invalid YAML", msg)
-
-
-def test_unknown_key(tmp_path):
-    text = BASE.replace("learn: {task: flat}", "learn: {task: flat, lr: 3}")
-    msg = error_of(tmp_path, text)
-    line = line_of(text, "lr: 3")
-    col = text.splitlines()[line - 1].index("lr") + 1
-    assert msg.startswith(f"{tmp_path / 'c.yaml'}:{line}:{col}: step 'flat' field 'learn.lr'")
-    assert "unknown key 'lr'" in msg and "task, tasks, from" in msg
-
-
-def test_unknown_top_level_key_suggests(tmp_path):
-    msg = error_of(tmp_path, BASE.replace("defaults:", "defualts:"))
-    assert ":3:1: field 'defualts': unknown key" in msg and "did you mean 'defaults'" in msg
-
-
-def test_type_error(tmp_path):
-    text = BASE.replace("budget: smoke", "budget: [1]")
-    msg = error_of(tmp_path, text)
-    assert msg.startswith(f"{tmp_path / 'c.yaml'}:4:11: field 'defaults.budget'")
-    assert "sample count" in msg
-    text = BASE.replace("features: [terrain]", "features: terrain")
-    msg = error_of(tmp_path, text)
-    assert f":{line_of(text, 'features: terrain')}:" in msg
-    assert "step 'flat-sighted' field 'inject.features'" in msg and "list" in msg
-
-
-def test_missing_required_key(tmp_path):
-    text = BASE.replace("inject: {from: flat, features: [terrain]}", "inject: {from: flat}")
-    msg = error_of(tmp_path, text)
-    assert f":{line_of(text, 'inject: {from: flat}')}:" in msg
-    assert "step 'flat-sighted' field 'inject'" in msg and "missing required key 'features'" in msg
-
-
 def test_unknown_step_reference(tmp_path):
     text = BASE.replace("from: flat-sighted", "from: flat-sightd")
     msg = error_of(tmp_path, text)
@@ -352,17 +249,6 @@ def test_unknown_task(tmp_path):
     msg = error_of(tmp_path, text)
     assert f":{line_of(text, 'task: stee,')}:" in msg
     assert "step 'incline' field 'learn.task'" in msg and "did you mean 'steep'" in msg
-
-
-@pytest.mark.parametrize("extra,found", [("    learn: {task: flat}\n", "found learn and inject"),
-                                         (None, "found none")])
-def test_step_needs_exactly_one_kind(tmp_path, extra, found):
-    inj = "    inject: {from: flat, features: [terrain]}\n"
-    text = BASE.replace(inj, inj + extra if extra else "")
-    msg = error_of(tmp_path, text)
-    assert msg.startswith(f"{tmp_path / 'c.yaml'}:{line_of(text, 'id: flat-sighted')}:5: "
-                          "step 'flat-sighted'")
-    assert "exactly one kind" in msg and found in msg
 
 
 def test_duplicate_ids(tmp_path):
@@ -419,121 +305,6 @@ def test_evaluate_of_missing_or_non_policy_step(tmp_path):
     assert "step 'eval2' field 'evaluate.policies[0]'" in msg and "makes no policy" in msg
 
 
-def test_steps_and_strategy_are_exclusive(tmp_path):
-    msg = error_of(tmp_path, BASE + "strategy: plaid\norder: [flat]\n")
-    assert f":{line_of(BASE + 'strategy: plaid', 'strategy: plaid')}:1: field 'strategy'" in msg
-    msg = error_of(tmp_path, "version: 1\n")
-    assert "give either `steps:`" in msg
-
-
-def test_duplicate_yaml_key(tmp_path):
-    text = BASE.replace("learn: {task: flat}", "learn: {task: flat, task: incline}")
-    msg = error_of(tmp_path, text)
-    assert "step 'flat' field 'learn.task': duplicate key 'task'" in msg
-
-
-def test_empty_and_non_mapping_files(tmp_path):
-    assert "empty" in error_of(tmp_path, "")
-    assert "mapping" in error_of(tmp_path, "- 1\n- 2\n")
-
-
-def test_loads_names_the_source():
-    with pytest.raises(ConfigError, match=r"^inline\.yaml:1:10: field 'version'"):
-        loads("version: 2\nstrategy: plaid\norder: [flat]\n", "x", file="inline.yaml")
-    assert loads("version: 1\nstrategy: plaid\norder: [flat]\n", "x").name == "x"
-
-
-# ----------------------------------------------------------------------------------------
-# fingerprints and plans
-# ----------------------------------------------------------------------------------------
-def fps(tmp_path, text):
-    return {p.step.id: p.fingerprint for p in plan(compile_text(tmp_path, text), MemoryStore())}
-
-
-def test_description_does_not_change_fingerprints(tmp_path):
-    a = fps(tmp_path, BASE)
-    text = BASE.replace("  - id: flat\n", "  - id: flat\n    description: other words\n")
-    text = text.replace("description: a small explicit curriculum", "description: changed")
-    assert fps(tmp_path, text) == a
-
-
-def test_settings_change_own_and_children_fingerprints(tmp_path):
-    a = fps(tmp_path, BASE)
-    b = fps(tmp_path, BASE.replace("learn: {task: flat}", "learn: {task: flat, settings: {lr: 0.001}}"))
-    assert all(a[k] != b[k] for k in a)  # flat changed, and everything downstream of it
-    c = fps(tmp_path, BASE.replace("tasks: [flat, steep]}", "tasks: [flat, steep], episodes: 3}"))
-    assert c["eval"] != a["eval"] and all(c[k] == a[k] for k in a if k != "eval")
-
-
-def test_parent_setting_changes_child_only_downstream(tmp_path):
-    a = fps(tmp_path, BASE)
-    b = fps(tmp_path, BASE.replace("budget: transfer", "budget: 999"))
-    assert b["incline"] != a["incline"] and b["flat+incline"] != a["flat+incline"]
-    assert b["flat"] == a["flat"] and b["flat-sighted"] == a["flat-sighted"]
-
-
-def test_fingerprint_reads_input_file_contents(tmp_path):
-    text = BASE.replace("inject: {from: flat,", "inject: {from: in.pt,")
-    (tmp_path / "in.pt").write_bytes(b"one")
-    steps = compile_text(tmp_path, text)
-    s = by_id(steps)["flat-sighted"]
-    a = fingerprint(s, {}, root=tmp_path)
-    (tmp_path / "in.pt").write_bytes(b"two!")
-    b = fingerprint(s, {}, root=tmp_path)
-    assert a != b
-    (tmp_path / "in.pt").unlink()
-    planned = {p.step.id: p for p in plan(steps, MemoryStore(), root=tmp_path)}
-    assert planned["flat-sighted"].status == "blocked"
-    assert "in.pt" in planned["flat-sighted"].detail
-    assert planned["incline"].status == "blocked"  # waits on it
-
-
-def test_fingerprint_changes_with_format_version(tmp_path):
-    s = compile_text(tmp_path, BASE)[0]
-    assert fingerprint(s, {}, format_version=1) != fingerprint(s, {}, format_version=2)
-
-
-def finished(p):
-    return {"started": 1.0, "finished": 2.0, "fingerprint": p.fingerprint,
-            "params_fingerprint": p.params_fingerprint,
-            "parent_fingerprints": p.parent_fingerprints, "artifact": f"{p.step.id}.pt"}
-
-
-def test_plan_reasons(tmp_path):
-    steps = compile_text(tmp_path, BASE)
-    first = plan(steps, MemoryStore())
-    assert {p.reason for p in first} == {"missing"}
-    store = MemoryStore({p.step.id: finished(p) for p in first})
-    again = plan(steps, store)
-    assert [(p.status, p.reason) for p in again] == [("skip", "cached")] * len(steps)
-
-    # the incline budget changes: incline's settings changed, its children's parent changed
-    changed = compile_text(tmp_path, BASE.replace("budget: transfer", "budget: 999"))
-    r = {p.step.id: p.reason for p in plan(changed, store)}
-    assert r == {"flat": "cached", "flat-sighted": "cached", "incline": "settings changed",
-                 "flat+incline": "parent changed", "eval": "parent changed"}
-
-    # started but not finished -> incomplete; a never-recorded parent reruns its children
-    store.records["incline"] = {"started": 1.0, "fingerprint": again[2].fingerprint}
-    del store.records["flat"]
-    r = {p.step.id: p.reason for p in plan(steps, store)}
-    assert r["flat"] == "missing" and r["flat-sighted"] == "parent changed"
-    assert r["incline"] == "incomplete"
-    assert r["flat+incline"] == "parent changed"
-
-
-def test_mermaid_and_dot_contain_every_step(tmp_path):
-    planned = plan(compile_text(tmp_path, BASE), MemoryStore())
-    m = mermaid(planned)
-    assert m.startswith("flowchart TD")
-    for p in planned:
-        assert p.step.id in m
-    assert m.count("-->") == 6  # flat->sighted->incline, sighted/incline->distill, 2 -> eval
-    d = dot(planned)
-    assert d.startswith("digraph") and all(f'"{p.step.id}"' in d for p in planned)
-    assert '"flat-sighted" -> "incline";' in d
-
-
 def test_dag_cycle_path_and_order():
     g: DAG[str] = DAG()
     for a, b in [("a", "b"), ("b", "c"), ("x", "c")]:
@@ -545,11 +316,12 @@ def test_dag_cycle_path_and_order():
     assert info.value.path == ["a", "b", "c", "a"]
 
 
-# ----------------------------------------------------------------------------------------
-# property: any mutation gives a ConfigError naming the file, or a valid plan
-# ----------------------------------------------------------------------------------------
 VALID = yaml.safe_load(BASE)
+
+
 REF_FIELDS = [("learn", "from"), ("inject", "from"), ("distill", "init"), ("learn", "task")]
+
+
 ODD = st.one_of(st.none(), st.integers(-3, 10**7), st.booleans(), st.floats(allow_nan=False),
                 st.text(max_size=8), st.lists(st.integers(), max_size=2),
                 st.dictionaries(st.text(max_size=4), st.integers(), max_size=2))

@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 from test_run_safety import PARALLEL, rows
-from test_runner import explicit, plaid, read_index
+from test_runner import explicit, read_index
 
 
 def content(path: Path) -> tuple:
@@ -45,14 +43,12 @@ def same(a: Path, b: Path) -> bool:
 
 
 # -- no Ray needed -----------------------------------------------------------------------
-def test_without_ray_a_clear_message(tmp_path):
+def test_without_ray_a_clear_message(plaid, tmp_path):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
-    code = ("import sys; sys.modules['ray'] = None; from plaid_cli.cli import main; "
-            f"sys.argv = ['plaid', 'run', {str(cur)!r}, '--executor', 'ray']; main()")
-    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                       text=True, timeout=120)
-    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    p = plaid("run", cur, "--executor", "ray", cwd=tmp_path, check=False, timeout=120,
+              pre="sys.modules['ray'] = None")
+    assert p.returncode == 2, p.stderr
     assert 'pip install "plaid-cli[ray]"' in p.stderr
     assert not (tmp_path / "models").exists()  # nothing planned or locked
 
@@ -68,7 +64,7 @@ def test_step_cpus_forms():
             parse_step_cpus([bad])
 
 
-def test_ray_options_need_ray_executor(tmp_path):
+def test_ray_options_need_ray_executor(plaid, tmp_path):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
     p = plaid("run", cur, "--address", "auto", cwd=tmp_path, check=False)
@@ -94,17 +90,17 @@ def cluster():
         c.shutdown()
 
 
-def ray_run(cur: Path, cwd: Path, address: str, *args, check=True):
+def ray_run(plaid, cur: Path, cwd: Path, address: str, *args, check=True):
     return plaid("run", cur, "--runs", "runs", "--executor", "ray", "--address", address,
                  *args, cwd=cwd, check=check, timeout=300)
 
 
-def test_ray_run_equals_local_and_keeps_cache_and_lock(tmp_path, cluster):
+def test_ray_run_equals_local_and_keeps_cache_and_lock(plaid, tmp_path, cluster):
     c, _ = cluster
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
     plaid("run", cur, "--runs", "local", "-q", cwd=tmp_path)
-    p = ray_run(cur, tmp_path, c.address, "--step-cpus", "1", "--step-cpus", "eval=1")
+    p = ray_run(plaid, cur, tmp_path, c.address, "--step-cpus", "1", "--step-cpus", "eval=1")
     run, loc = tmp_path / "runs" / "tiny" / "0", tmp_path / "local" / "tiny" / "0"
     idx = read_index(run)
     assert all(r.get("finished") and r["attempts"] == 1 and r["node"] for r in idx.values())
@@ -119,22 +115,22 @@ def test_ray_run_equals_local_and_keeps_cache_and_lock(tmp_path, cluster):
     assert p.stdout.count("↳") == 5 and " on node " in p.stdout
     assert not (run / ".ray").exists()  # scratch folders cleaned
     # the verified cache: all cached (Ray not even started), then a changed artifact reruns
-    p = ray_run(cur, tmp_path, c.address, "--step-cpus", "1")
+    p = ray_run(plaid, cur, tmp_path, c.address, "--step-cpus", "1")
     assert "▶" not in p.stdout and p.stdout.count("cached") == 5
     (run / "eval.json").write_text("{}")
-    p = ray_run(cur, tmp_path, c.address, "--step-cpus", "1")
+    p = ray_run(plaid, cur, tmp_path, c.address, "--step-cpus", "1")
     assert p.stdout.count("▶") == 1 and "▶ eval" in p.stdout
     assert strip(run / "eval.json") == strip(loc / "eval.json")
     # a step asking for more CPUs than any node has: a clear error, not a hang
     (run / "eval.json").write_text("{}")
-    p = ray_run(cur, tmp_path, c.address, check=False)
+    p = ray_run(plaid, cur, tmp_path, c.address, check=False)
     assert p.returncode == 2 and "largest node of the Ray cluster has 1" in p.stderr
     # the lock holds for Ray runs too
     from plaid_cli.runner.store import RunStore
 
     held = RunStore(run, lock_command="a test")
     try:
-        p = ray_run(cur, tmp_path, c.address, "--step-cpus", "1", check=False)
+        p = ray_run(plaid, cur, tmp_path, c.address, "--step-cpus", "1", check=False)
         assert p.returncode == 3 and "in use by another plaid run" in p.stderr
     finally:
         held.unlock()
@@ -150,7 +146,7 @@ def _wait(cond, proc, limit=180.0):
         time.sleep(0.1)
 
 
-def test_killed_worker_and_lost_node_are_retried_and_resume(tmp_path, cluster):
+def test_killed_worker_and_lost_node_are_retried_and_resume(plaid, tmp_path, cluster):
     """Parallel's two learners run at once, one per node; then the worker node is removed
     and the head's worker process is killed (-9) mid-step: Ray retries both, each resumes
     from its checkpoint, and nothing is lost or run twice. (Resuming resets the envs'
@@ -163,12 +159,8 @@ def test_killed_worker_and_lost_node_are_retried_and_resume(tmp_path, cluster):
         "budgets: {}", f"budgets: {{ray: {{learn: {budget}, transfer: {budget}, distill: 256}}}}"))
     run = tmp_path / "runs" / "par" / "0"
     learn = ["learn-flat", "learn-incline"]
-    env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "plaid_cli.cli", "run", str(cur), "--runs", "runs",
-         "--executor", "ray", "--address", c.address, "--step-cpus", "1",
-         "--checkpoint-every", "0.5"], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True)
+    proc = plaid.start("run", cur, "--runs", "runs", "--executor", "ray", "--address",
+                       c.address, "--step-cpus", "1", "--checkpoint-every", "0.5", cwd=tmp_path)
     try:
         scratch = {s: run / ".ray" / s for s in learn}
 

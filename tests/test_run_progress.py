@@ -9,7 +9,7 @@ from rich.console import Console
 
 from plaid_cli.ui import RunProgress
 
-from test_runner import explicit, plaid
+from test_runner import explicit
 
 
 def feed(progress: RunProgress) -> None:
@@ -60,7 +60,7 @@ def test_off_a_terminal_one_line_per_step_and_quiet_silences():
     assert "plan" not in out and "/s" not in out and out.count("▶") == 2
 
 
-def test_plaid_run_prints_progress_off_a_terminal_and_not_with_quiet(tmp_path):
+def test_plaid_run_prints_progress_off_a_terminal_and_not_with_quiet(plaid, tmp_path):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
     p = plaid("run", cur, "--runs", "runs", cwd=tmp_path)

@@ -15,16 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from test_runner import DTINY, TINY, explicit, plaid, read_index
-
-
-def start(cur: Path, cwd: Path, *args) -> subprocess.Popen:
-    env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
-    return subprocess.Popen(
-        [sys.executable, "-m", "plaid_cli.cli", "run", str(cur), "--runs", "runs", *map(str, args)],
-        cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        # a shell that started us in the background may have set SIGINT to "ignore"
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+from test_runner import DTINY, TINY, explicit, read_index
 
 
 def rows(run: Path, step: str) -> list[int]:
@@ -58,7 +49,7 @@ budgets: {{}}
 
 @pytest.mark.parametrize("sig, jobs", [(signal.SIGINT, 1), (signal.SIGTERM, 1),
                                        (signal.SIGINT, 2), (signal.SIGTERM, 2)])
-def test_signal_checkpoints_running_steps_and_rerun_resumes_exactly(tmp_path, sig, jobs):
+def test_signal_checkpoints_running_steps_and_rerun_resumes_exactly(plaid, tmp_path, sig, jobs):
     if jobs == 1:
         cur, name, learn, budget = tmp_path / "tiny.yaml", "tiny", ["flat"], 6400
         cur.write_text(explicit(budget=budget))
@@ -67,7 +58,7 @@ def test_signal_checkpoints_running_steps_and_rerun_resumes_exactly(tmp_path, si
                                                                  "learn-incline"], 3200
         cur.write_text(PARALLEL)
     run = tmp_path / "runs" / name / "0"
-    proc = start(cur, tmp_path, "--jobs", jobs)
+    proc = plaid.start("run", cur, "--runs", "runs", "--jobs", jobs, cwd=tmp_path)
     wait_for(lambda: all(rows(run, s) for s in learn), proc)
     if sig == signal.SIGINT and jobs == 2:
         # while it runs: a second run of the same directory is refused at once, naming the
@@ -127,7 +118,7 @@ def table_rows(text: str) -> dict[str, str]:
     return {line.split("│")[1].strip(): line for line in text.splitlines() if "│" in line}
 
 
-def test_changed_or_missing_artifact_reruns_with_what_depends_on_it(tmp_path):
+def test_changed_or_missing_artifact_reruns_with_what_depends_on_it(plaid, tmp_path):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
     plaid("run", cur, "--runs", "runs", cwd=tmp_path)
@@ -174,7 +165,7 @@ def test_changed_or_missing_artifact_reruns_with_what_depends_on_it(tmp_path):
     ('{"format": 99, "steps": {}}', ["index.json", "format 99"]),
     ('{"steps": {"flat": {"fingerprint": 3}}}', ["step 'flat'", "fingerprint"]),
 ])
-def test_tampered_index_is_a_clear_error(tmp_path, text, words):
+def test_tampered_index_is_a_clear_error(plaid, tmp_path, text, words):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
     run = tmp_path / "runs" / "tiny" / "0"
@@ -189,7 +180,7 @@ def test_tampered_index_is_a_clear_error(tmp_path, text, words):
         assert "move it away" in p.stderr or "format" in p.stderr
 
 
-def test_finished_step_is_reused_across_curricula(tmp_path):
+def test_finished_step_is_reused_across_curricula(plaid, tmp_path):
     a = tmp_path / "a.yaml"
     a.write_text(explicit())
     b = tmp_path / "b.yaml"  # same first two steps under other ids, then its own
@@ -220,7 +211,7 @@ def test_finished_step_is_reused_across_curricula(tmp_path):
         "done (reused from tiny/0/flat)"
 
 
-def test_status_of_a_finished_and_a_changed_run(tmp_path):
+def test_status_of_a_finished_and_a_changed_run(plaid, tmp_path):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
     plaid("run", cur, "--runs", "runs", "--budget", "smoke", cwd=tmp_path)

@@ -6,8 +6,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -15,16 +13,6 @@ import pytest
 
 TINY = "{num_envs: 4, horizon: 32, minibatch: 64}"
 DTINY = "{num_envs: 4, horizon: 16, minibatch: 64, updates_per_iter: 2}"
-
-
-def plaid(*args, cwd, check=True, timeout=600):
-    env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
-    p = subprocess.run([sys.executable, "-m", "plaid_cli.cli", *map(str, args)], cwd=cwd,
-                       capture_output=True, text=True, timeout=timeout, env=env)
-    if check:
-        assert p.returncode == 0, p.stderr + p.stdout
-    assert "Traceback" not in p.stderr
-    return p
 
 
 def explicit(budget=256, settings=TINY):
@@ -55,7 +43,7 @@ def read_index(d: Path) -> dict:
     return json.loads((d / "index.json").read_text())["steps"]
 
 
-def test_run_then_rerun_is_cached_and_plans_say_why(tmp_path):
+def test_run_then_rerun_is_cached_and_plans_say_why(plaid, tmp_path):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
     p = plaid("run", cur, "--runs", "runs", "--report", "rep", cwd=tmp_path)
@@ -94,7 +82,7 @@ def test_run_then_rerun_is_cached_and_plans_say_why(tmp_path):
 
 
 @pytest.mark.parametrize("strategy", ["plaid", "multitasker", "parallel", "tl_only"])
-def test_every_strategy_runs_at_the_smoke_budget(tmp_path, strategy):
+def test_every_strategy_runs_at_the_smoke_budget(plaid, tmp_path, strategy):
     cur = tmp_path / f"{strategy}.yaml"
     cur.write_text(f"""
 version: 1
@@ -122,22 +110,19 @@ defaults:
             assert "distill" in kinds
 
 
-def test_bad_curriculum_is_a_clear_error(tmp_path):
+def test_bad_curriculum_is_a_clear_error(plaid, tmp_path):
     cur = tmp_path / "bad.yaml"
     cur.write_text(explicit().replace("from: flat-sighted", "from: flat-sightd"))
     p = plaid("run", cur, cwd=tmp_path, check=False)
     assert p.returncode == 2 and "bad.yaml:" in p.stderr and "flat-sighted" in p.stderr
 
 
-def test_kill_9_in_a_long_learn_step_then_resume(tmp_path):
+def test_kill_9_in_a_long_learn_step_then_resume(plaid, tmp_path):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit(budget=12_800))
     run = tmp_path / "runs" / "tiny" / "0"
-    env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "plaid_cli.cli", "run", str(cur), "--runs", "runs",
-         "--checkpoint-every", "1"], cwd=tmp_path, env=env,
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = plaid.start("run", cur, "--runs", "runs", "--checkpoint-every", "1", cwd=tmp_path,
+                       output=False)
     ckpt = run / "flat.ckpt.pt"
     t0 = time.time()
     while not ckpt.exists():

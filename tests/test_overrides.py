@@ -11,7 +11,7 @@ from plaid_cli.curriculum.schema import BUILTIN_BUDGETS
 from plaid_cli.errors import ConfigError
 from plaid_cli.runner.execute import prepare
 
-from test_runner import TINY, explicit, plaid
+from test_runner import TINY, explicit
 
 STRATEGY = """
 version: 1
@@ -91,7 +91,7 @@ def test_step_override_changes_that_step_and_what_depends_on_it(tmp_path):
     (["--set", "reward=nice"], ["--set reward=nice", "defaults.reward"]),
     (["--set", "budget"], ["--set budget", "KEY=VALUE"]),
 ])
-def test_bad_override_is_a_located_error(tmp_path, flags, words):
+def test_bad_override_is_a_located_error(plaid, tmp_path, flags, words):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
     for cmd in ("plan", "run") if flags[1] == "lrr=1" else ("run",):

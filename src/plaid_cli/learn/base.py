@@ -54,10 +54,10 @@ def torch_threads(n: int):
 
 class Learner:
     """Interface of plaid's learners (``ppo``, ``ptd``, ``distill``) and what they share:
-    the policy, the env's :class:`~.rollout.Rollout` (observations, episode figures and
-    the sample count), the update count and the random stream of exploration and
-    minibatches. Subclasses extend ``state_dict`` / ``load_state_dict`` with their own
-    state (optimisers, buffers)."""
+    the policy, the env's :class:`~.rollout.Rollout` (observations and episode figures),
+    the counts of samples (env transitions) and updates, and the random stream of
+    exploration and minibatches. Subclasses extend ``state_dict`` / ``load_state_dict``
+    with their own state (optimisers, buffers)."""
 
     name: str = "base"
     settings: LearnerSettings
@@ -67,13 +67,9 @@ class Learner:
         self.env = env
         self.settings = settings
         self.rollout = Rollout(env, policy)
+        self.samples = 0
         self.updates = 0
         self.generator = torch.Generator().manual_seed(seed)
-
-    @property
-    def samples(self) -> int:
-        """Env transitions collected so far (this run and the ones it resumes)."""
-        return self.rollout.samples
 
     @property
     def stats(self) -> EpisodeStats:
@@ -90,6 +86,6 @@ class Learner:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.rollout.samples = int(state["samples"])
+        self.samples = int(state["samples"])
         self.updates = int(state["updates"])
         self.generator.set_state(state["generator"])

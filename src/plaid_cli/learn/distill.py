@@ -197,24 +197,23 @@ class Distiller(Learner):
                 value[rows] = e.policy.value(o)
         return mean, std, value
 
-    def _act(
-        self, obs: torch.Tensor, beta: float
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Each env acts with its task's expert with probability beta, else with the
-        student, plus noise (x beta); returns the actions and the experts' labels."""
+    def _act(self, obs: torch.Tensor, beta: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """Label the states with their task experts' targets (into the aggregate), then
+        act: each env with its expert with probability beta, else with the student, plus
+        noise (x beta). Returns the actions and which envs the experts drove."""
         s: DistillSettings = self.settings
         student = self.policy
         # the expert of the task each env is on now: a reallocated env changes task (and
         # terrain) only when it resets, which can be mid-horizon
         which = self.env_expert()
         e_mean, e_std, e_value = self._targets(obs, which)
+        self.buffer.add(obs=obs, mean=e_mean, std=e_std, value=e_value,
+                        task=torch.as_tensor(which))
         use_expert = torch.rand(self.env.num_envs, generator=self.generator) < beta
         mean = torch.where(use_expert[:, None], e_mean, student.mean(obs))
         std = torch.where(use_expert[:, None], e_std, student.std().expand_as(e_std))
         noise = torch.randn(mean.shape, generator=self.generator)
-        labels = {"mean": e_mean, "std": e_std, "value": e_value,
-                  "task": torch.as_tensor(which), "use_expert": use_expert}
-        return mean + s.noise * beta * std * noise, labels
+        return mean + s.noise * beta * std * noise, use_expert
 
     def iterate(self) -> dict[str, float]:
         s: DistillSettings = self.settings
@@ -225,12 +224,10 @@ class Distiller(Learner):
 
         def record(step: Step) -> None:
             nonlocal expert_acted
-            lab = step.info
-            self.buffer.add(obs=step.obs, mean=lab["mean"], std=lab["std"],
-                            value=lab["value"], task=lab["task"])
-            expert_acted += float(lab["use_expert"].float().mean())
+            expert_acted += float(step.info.float().mean())
 
         seen = self.rollout.collect(s.horizon, lambda obs: self._act(obs, beta), record)
+        self.samples += s.horizon * N
         t_collect = time.perf_counter() - t0
         with torch_threads(s.update_threads):
             metrics = self._update()

@@ -110,6 +110,7 @@ class PPO(Learner):
             )
             # after the update, so that the old log-probabilities above stay exact
             pol.update_norm(seen.obs)
+        self.samples += T * N  # counted once updated: an interrupted iteration is redone
         self.updates += 1
         dt = time.perf_counter() - t0
         metrics.update(self.stats.drain())

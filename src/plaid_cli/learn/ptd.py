@@ -220,6 +220,7 @@ class PTD(Learner):
             )
             sums["reward"] += float(rew.sum())
             sums["explored"] += float(explored.sum())
+            self.samples += self.env.num_envs  # each step: ε follows it
             if len(self.buffer) >= max(s.learning_starts, s.batch_size):
                 self.credit += self.env.num_envs
 

@@ -1,12 +1,12 @@
 """Collecting experience: the one stepping loop of every learner.
 
-A :class:`Rollout` holds a learner's batched env, the observations it acts on next, the
-finished episodes since the last log row (:class:`EpisodeStats`) and the count of samples
-(env transitions) taken so far. ``collect(steps, act, record)`` steps every env ``steps``
-times: ``act(obs)`` chooses the normalised actions (the learner's exploration, with its
-own random stream) and ``record(step)`` takes each step's transition (PPO's rollout
-tensors, PTD's replay buffer, distillation's aggregate buffer). Collection runs without
-autograd, on the torch threads the caller set (one: MuJoCo's threads need the cores).
+A :class:`Rollout` holds a learner's batched env, the observations it acts on next and the
+finished episodes since the last log row (:class:`EpisodeStats`). ``collect(steps, act,
+record)`` steps every env ``steps`` times: ``act(obs)`` chooses the normalised actions
+(the learner's exploration, with its own random stream) and ``record(step)`` takes each
+step's transition (PPO's rollout tensors, PTD's replay buffer; distillation labels its
+aggregate in ``act``, before the step). Collection runs without autograd, on the torch
+threads the caller set (one: MuJoCo's threads need the cores).
 """
 
 from __future__ import annotations
@@ -88,12 +88,10 @@ class Rollout:
         self.policy = policy
         self.obs = torch.as_tensor(env.observe())  # what the next step acts on
         self.stats = EpisodeStats()
-        self.samples = 0
 
     @torch.no_grad()
     def collect(self, steps: int, act: Act, record: Callable[[Step], None]) -> Collected:
-        """Step every env ``steps`` times; ``samples`` grows by the env count after each
-        step (``act`` may read it: PTD's ε schedule does)."""
+        """Step every env ``steps`` times, handing each step to ``record``."""
         env = self.env
         seen = Collected(torch.zeros((steps, env.num_envs, env.obs_dim)),
                          torch.zeros((steps, env.num_envs, env.act_dim)))
@@ -104,7 +102,6 @@ class Rollout:
             seen.obs[t], seen.action[t] = obs, a
             self.stats.add(r.episodes)
             record(Step(t, obs, a, info, r))
-            self.samples += env.num_envs
             obs = torch.as_tensor(r.obs)
         self.obs = obs
         return seen

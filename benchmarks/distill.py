@@ -28,7 +28,8 @@ import torch  # noqa: E402
 from plaid_cli.evaluate import evaluate  # noqa: E402
 from plaid_cli.learn.base import make_settings  # noqa: E402
 from plaid_cli.learn.distill import DistillSettings, Distiller, Expert, check_experts  # noqa: E402
-from plaid_cli.learn.train import _split_tasks, parse_set  # noqa: E402
+from plaid_cli.cli_args import parse_set  # noqa: E402
+from plaid_cli.learn.train import _split_tasks  # noqa: E402
 from plaid_cli.policy import artifact  # noqa: E402
 from plaid_cli.sim.vec import VecBiped  # noqa: E402
 

@@ -208,7 +208,8 @@ def train(
     tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Train a policy by RL (PPO or PTD) on one or more tasks."""
-    from .learn.train import TrainConfig, command_line, parse_set
+    from .cli_args import command_line, parse_set
+    from .learn.train import TrainConfig
     from .sim.rewards import make_reward_config
 
     task_list = _csv(tasks) if tasks else [task or "flat"]
@@ -336,7 +337,7 @@ def inject(
     seed: Annotated[int, typer.Option(help="Seed of the new branch's random init.")] = 0,
 ) -> None:
     """Input injection: a policy that also reads new features and computes the same function."""
-    from .learn.train import command_line
+    from .cli_args import command_line
     from .runner.steps import inject_file
 
     m, manifest = inject_file(policy, output, _csv(features), init=init.value, seed=seed,
@@ -386,7 +387,8 @@ def distill(
     tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Multi-task DAgger distillation of task experts into one student policy."""
-    from .learn.train import TrainConfig, command_line, parse_set
+    from .cli_args import command_line, parse_set
+    from .learn.train import TrainConfig
 
     exp = _parse_experts(experts)
     cfg = TrainConfig(
@@ -559,7 +561,7 @@ def run(
 
     from .curriculum import load_curriculum
     from .learn import tblog
-    from .learn.train import command_line
+    from .cli_args import command_line
     from .runner.execute import run_curriculum
     from .ui import RunProgress
 

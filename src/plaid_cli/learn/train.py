@@ -19,7 +19,6 @@ from __future__ import annotations
 import csv
 import json
 import signal
-import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -35,29 +34,15 @@ from ..sim.rewards import RewardConfig
 from ..sim.tasks import TaskSpec, get_task
 from ..sim.vec import VecBiped
 from . import tblog
-from .base import EpisodeStats, make_settings
+from .base import make_settings
+from .registry import learners
+from .rollout import EpisodeStats
 
 
 class Interrupted(PlaidError):
     """Training stopped by Ctrl-C or SIGTERM after saving a checkpoint."""
 
     exit_code = 130
-
-
-def learners() -> dict[str, tuple[type, type]]:
-    """name -> (Learner class, Settings class)."""
-    from .ppo import PPO, PPOSettings
-
-    from .distill import DistillSettings, Distiller
-
-    out = {"ppo": (PPO, PPOSettings), "distill": (Distiller, DistillSettings)}
-    try:
-        from .ptd import PTD, PTDSettings
-
-        out["ptd"] = (PTD, PTDSettings)
-    except ImportError:  # pragma: no cover - while the PTD module is being written
-        pass
-    return out
 
 
 @dataclass
@@ -137,10 +122,8 @@ def raise_terminated(signum, frame):
 @contextmanager
 def _sigterm_as_interrupt():
     """SIGTERM (a scheduler's kill) takes the same clean path as Ctrl-C."""
-    handler = raise_terminated
-
     try:
-        old = signal.signal(signal.SIGTERM, handler)
+        old = signal.signal(signal.SIGTERM, raise_terminated)
     except ValueError:  # not the main thread
         yield
         return
@@ -189,6 +172,172 @@ def _split_tasks(tasks: list[str], n: int) -> list[str]:
     return [tasks[i % len(tasks)] for i in range(n)]
 
 
+class Trainer:
+    """One training run in three parts: :meth:`setup` (the env and the learner, fresh or
+    from the checkpoint), :meth:`loop` (iterate, log and checkpoint until the sample budget
+    is spent; Ctrl-C / SIGTERM save a checkpoint) and :meth:`finish` (evaluate, write the
+    policy, drop the checkpoint). ``train()`` runs them in turn."""
+
+    def __init__(self, cfg: TrainConfig):
+        registry = learners()
+        if cfg.algo not in registry:
+            raise ConfigError(f"unknown learner {cfg.algo!r}; choose one of {sorted(registry)}")
+        self.cfg = cfg
+        self.files = paths(cfg.out)
+        self.learner_cls, settings_cls = registry[cfg.algo]
+        self.specs = [get_task(t) for t in cfg.tasks]
+        #: the manifest's lineage: the config's, plus a distillation's experts
+        self.lineage = dict(cfg.lineage)
+        self.parents: list[str] = []  # the lineage's parents: the init's, or the experts'
+        self.distill = cfg.algo == "distill"
+        self.experts: list = []  # a distillation's, and its student's start
+        self.student: ActorCritic | None = None
+        if self.distill:
+            self.experts, self.student, self.parents = _distill_parts(cfg)
+            self.specs = [get_task(t) for t, _ in cfg.experts]
+            self.lineage["experts"] = {e.task: e.sha256 for e in self.experts}
+        self.settings = make_settings(settings_cls, cfg.settings, cfg.algo)
+        if self.distill:  # beta's schedule follows the budget; the manifest records it
+            from .distill import anneal_updates_for
+
+            self.settings = self.settings.model_copy(
+                update={"anneal_updates": anneal_updates_for(self.settings, cfg.samples)})
+        self.tb_root = tblog.root_dir(cfg.tensorboard)
+        self.elapsed = 0.0
+
+    def check_files(self, resume: bool, force: bool) -> bool | None:
+        """Whether to resume (None: the run finished already, nothing to do); clears the
+        metrics of a fresh run and makes the output's folder."""
+        cfg, ckpt = self.cfg, self.files["checkpoint"]
+        if ckpt.exists() and not resume and not force:
+            raise PlaidError(
+                f"{ckpt} holds an interrupted run of {cfg.out}; rerun with --resume to "
+                "continue it, or --force to discard it and start over"
+            )
+        if resume and not ckpt.exists():
+            if cfg.out.exists():
+                return None
+            resume = False
+        if not resume:
+            for key in ("jsonl", "csv"):
+                self.files[key].unlink(missing_ok=True)
+        cfg.out.parent.mkdir(parents=True, exist_ok=True)
+        if self.tb_root is not None:
+            tblog.require()  # before any work: says how to install it
+        return resume
+
+    def setup(self, resume: bool) -> None:
+        """The env and the learner: a fresh policy (or the init's), or the checkpoint's
+        policy, learner state, env random streams and elapsed time."""
+        cfg, s = self.cfg, self.settings
+        torch.manual_seed(cfg.seed)
+        torch.set_num_threads(1)
+        self.env = VecBiped(s.num_envs, _split_tasks(self.specs, s.num_envs),
+                            reward=cfg.reward, seed=cfg.seed)
+        self.resumed = resume
+        if resume:
+            policy, ck_manifest, extra = artifact.load_checkpoint(self.files["checkpoint"])
+            self.parents = ck_manifest["lineage"]["parents"]
+            for rng, state in zip(self.env.rngs, extra["env_rngs"]):
+                rng.bit_generator.state = state
+            self.env.reset_all()
+            self.learner = self._make_learner(policy)
+            self.learner.load_state_dict(extra["learner"])
+            self.elapsed = float(extra["elapsed"])
+            # rows logged after the checkpoint (kill -9) are done again
+            _truncate_metrics(self.files, self.learner.samples)
+        else:
+            if self.distill:
+                policy = self.student
+            else:
+                policy, self.parents = _policy_for(cfg)
+            self.learner = self._make_learner(policy)
+
+    def _make_learner(self, policy: ActorCritic):
+        if self.distill:
+            return self.learner_cls(policy, self.experts, self.env, self.settings,
+                                    seed=self.cfg.seed)
+        return self.learner_cls(policy, self.env, self.settings, seed=self.cfg.seed)
+
+    def loop(self, on_update: Callable[[dict], None] | None = None) -> None:
+        """Iterate until the sample budget is spent, logging each update and checkpointing
+        every ``checkpoint_every_s``; an interrupt saves a checkpoint and raises
+        :class:`Interrupted`."""
+        cfg, learner = self.cfg, self.learner
+        tb = None
+        if self.tb_root is not None:
+            tb = tblog.EventLog(self.tb_root / tblog.run_name(cfg.out, self.lineage, cfg.seed),
+                                resume_at=learner.samples if self.resumed else None)
+        log = MetricsLog(self.files, tb)
+        last_ckpt = time.monotonic()
+        t_start = time.monotonic() - self.elapsed
+        try:
+            with _sigterm_as_interrupt():
+                while learner.samples < cfg.samples:
+                    metrics = learner.iterate()
+                    self.elapsed = time.monotonic() - t_start
+                    row = {"samples": learner.samples, "updates": learner.updates,
+                           "wall_s": round(self.elapsed, 3), **metrics}
+                    log.write(row)
+                    if on_update is not None:
+                        on_update(row)
+                    if time.monotonic() - last_ckpt >= cfg.checkpoint_every_s:
+                        self.checkpoint()
+                        last_ckpt = time.monotonic()
+        except KeyboardInterrupt as exc:
+            self.elapsed = time.monotonic() - t_start
+            self.checkpoint()
+            stopped = Interrupted(
+                f"interrupted at {learner.samples:,} samples; checkpoint saved to "
+                f"{self.files['checkpoint']}. Rerun the same command with --resume to continue."
+            )
+            if isinstance(exc, Terminated):
+                stopped.exit_code = 143  # 128 + SIGTERM, as a shell reports a TERM kill
+            raise stopped from None
+        finally:
+            log.close()
+            self.env.close()
+
+    def manifest_fields(self) -> dict[str, Any]:
+        cfg = self.cfg
+        return dict(
+            tasks=[t.name for t in self.specs], learner=cfg.algo,
+            settings=self.settings.model_dump(mode="json"),
+            samples=int(self.learner.samples), wall_time_s=round(self.elapsed, 2),
+            lineage={"parents": self.parents, **self.lineage},
+            **({"command": cfg.command} if cfg.command else {}),
+        )
+
+    def checkpoint(self) -> None:
+        """Write the checkpoint: the policy, the learner's state, the env's random streams
+        and the elapsed time."""
+        extra = {
+            "learner": self.learner.state_dict(),
+            "env_rngs": [rng.bit_generator.state for rng in self.env.rngs],
+            "elapsed": self.elapsed,
+        }
+        artifact.save_checkpoint(self.files["checkpoint"], self.learner.policy, extra,
+                                 **self.manifest_fields())
+
+    def finish(self) -> dict:
+        """Evaluate the policy on each task, write it, drop the checkpoint; returns the
+        policy's manifest."""
+        cfg, policy = self.cfg, self.learner.policy
+        evaluation = {}
+        if cfg.eval_episodes > 0:
+            from ..evaluate import evaluate
+
+            for t in self.specs:
+                r = evaluate(policy, t, episodes=cfg.eval_episodes, seconds=cfg.eval_seconds,
+                             reward=cfg.reward)
+                r.pop("per_episode", None)
+                evaluation[t.name] = r
+        manifest = artifact.save_policy(cfg.out, policy, evaluation=evaluation,
+                                        **self.manifest_fields())
+        self.files["checkpoint"].unlink(missing_ok=True)
+        return manifest
+
+
 def train(
     cfg: TrainConfig,
     resume: bool = False,
@@ -196,132 +345,13 @@ def train(
     on_update: Callable[[dict], None] | None = None,
 ) -> dict:
     """Run (or resume) a training run; returns the final artifact's manifest."""
-    if cfg.algo not in learners():
-        raise ConfigError(f"unknown learner {cfg.algo!r}; choose one of {sorted(learners())}")
-    specs = [get_task(t) for t in cfg.tasks]
-    learner_cls, settings_cls = learners()[cfg.algo]
-    distill = cfg.algo == "distill"
-    if distill:
-        experts, student, parents = _distill_parts(cfg)
-        specs = [get_task(t) for t, _ in cfg.experts]
-        cfg.lineage = {**cfg.lineage, "experts": {e.task: e.sha256 for e in experts}}
-
-    def make_learner(policy):
-        if distill:
-            return learner_cls(policy, experts, env, settings, seed=cfg.seed)
-        return learner_cls(policy, env, settings, seed=cfg.seed)
-
-    settings = make_settings(settings_cls, cfg.settings, cfg.algo)
-    if distill:  # beta's schedule follows the budget; the manifest records it
-        from .distill import anneal_updates_for
-
-        settings = settings.model_copy(
-            update={"anneal_updates": anneal_updates_for(settings, cfg.samples)})
-    files = paths(cfg.out)
-    ckpt = files["checkpoint"]
-    if ckpt.exists() and not resume and not force:
-        raise PlaidError(
-            f"{ckpt} holds an interrupted run of {cfg.out}; rerun with --resume to continue "
-            "it, or --force to discard it and start over"
-        )
-    if resume and not ckpt.exists():
-        if cfg.out.exists():
-            return artifact.read_manifest(cfg.out)  # finished already: nothing to do
-        resume = False
-    if not resume:
-        for key in ("jsonl", "csv"):
-            files[key].unlink(missing_ok=True)
-    cfg.out.parent.mkdir(parents=True, exist_ok=True)
-    tb_root = tblog.root_dir(cfg.tensorboard)
-    if tb_root is not None:
-        tblog.require()  # before any work: says how to install it
-
-    torch.manual_seed(cfg.seed)
-    torch.set_num_threads(1)
-    env = VecBiped(
-        settings.num_envs, _split_tasks(specs, settings.num_envs), reward=cfg.reward,
-        seed=cfg.seed,
-    )
-    elapsed = 0.0
-    if resume:
-        policy, ck_manifest, extra = artifact.load_checkpoint(ckpt)
-        parents = ck_manifest["lineage"]["parents"]
-        for rng, state in zip(env.rngs, extra["env_rngs"]):
-            rng.bit_generator.state = state
-        env.reset_all()
-        learner = make_learner(policy)
-        learner.load_state_dict(extra["learner"])
-        elapsed = float(extra["elapsed"])
-        _truncate_metrics(files, learner.samples)  # rows logged after it (kill -9) redo
-    else:
-        if distill:
-            policy = student
-        else:
-            policy, parents = _policy_for(cfg)
-        learner = make_learner(policy)
-
-    def manifest_fields() -> dict[str, Any]:
-        return dict(
-            tasks=[t.name for t in specs], learner=cfg.algo, settings=settings.model_dump(mode="json"),
-            samples=int(learner.samples), wall_time_s=round(elapsed, 2),
-            lineage={"parents": parents, **cfg.lineage},
-            **({"command": cfg.command} if cfg.command else {}),
-        )
-
-    def checkpoint() -> None:
-        extra = {
-            "learner": learner.state_dict(),
-            "env_rngs": [rng.bit_generator.state for rng in env.rngs],
-            "elapsed": elapsed,
-        }
-        artifact.save_checkpoint(ckpt, policy, extra, **manifest_fields())
-
-    tb = None
-    if tb_root is not None:
-        tb = tblog.EventLog(tb_root / tblog.run_name(cfg.out, cfg.lineage, cfg.seed),
-                            resume_at=learner.samples if resume else None)
-    log = MetricsLog(files, tb)
-    last_ckpt = time.monotonic()
-    t_start = time.monotonic() - elapsed
-    try:
-        with _sigterm_as_interrupt():
-            while learner.samples < cfg.samples:
-                metrics = learner.iterate()
-                elapsed = time.monotonic() - t_start
-                row = {"samples": learner.samples, "updates": learner.updates,
-                       "wall_s": round(elapsed, 3), **metrics}
-                log.write(row)
-                if on_update is not None:
-                    on_update(row)
-                if time.monotonic() - last_ckpt >= cfg.checkpoint_every_s:
-                    checkpoint()
-                    last_ckpt = time.monotonic()
-    except KeyboardInterrupt as exc:
-        elapsed = time.monotonic() - t_start
-        checkpoint()
-        stopped = Interrupted(
-            f"interrupted at {learner.samples:,} samples; checkpoint saved to {ckpt}. "
-            f"Rerun the same command with --resume to continue."
-        )
-        if isinstance(exc, Terminated):
-            stopped.exit_code = 143  # 128 + SIGTERM, as a shell reports a TERM kill
-        raise stopped from None
-    finally:
-        log.close()
-        env.close()
-
-    evaluation = {}
-    if cfg.eval_episodes > 0:
-        from ..evaluate import evaluate
-
-        for t in specs:
-            r = evaluate(policy, t, episodes=cfg.eval_episodes, seconds=cfg.eval_seconds,
-                         reward=cfg.reward)
-            r.pop("per_episode", None)
-            evaluation[t.name] = r
-    manifest = artifact.save_policy(cfg.out, policy, evaluation=evaluation, **manifest_fields())
-    ckpt.unlink(missing_ok=True)
-    return manifest
+    trainer = Trainer(cfg)
+    resume_it = trainer.check_files(resume, force)
+    if resume_it is None:
+        return artifact.read_manifest(cfg.out)  # finished already: nothing to do
+    trainer.setup(resume_it)
+    trainer.loop(on_update)
+    return trainer.finish()
 
 
 def _truncate_metrics(files: dict[str, Path], samples: int) -> None:
@@ -340,23 +370,3 @@ def _truncate_metrics(files: dict[str, Path], samples: int) -> None:
         tmp = f.with_name(f.name + ".tmp")
         tmp.write_text("".join(keep))
         os.replace(tmp, f)
-
-
-def parse_set(items: list[str] | None) -> dict[str, Any]:
-    """``key=value`` learner overrides; values parsed as JSON where they parse."""
-    out: dict[str, Any] = {}
-    for item in items or []:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected key=value, e.g. --set lr=1e-4")
-        k, v = item.split("=", 1)
-        try:
-            out[k.strip()] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k.strip()] = v
-    return out
-
-
-def command_line() -> str:
-    import shlex
-
-    return " ".join(["plaid", *map(shlex.quote, sys.argv[1:])])

@@ -48,17 +48,9 @@ class SeedRun:
 
 
 def _settings_hooks():
-    from ..learn.base import make_settings
-    from ..learn.train import learners
+    from ..learn.registry import setting_names, validate_settings
 
-    classes = {name: cls for name, (_, cls) in learners().items()}
-
-    def validate_settings(which: str, values: dict) -> None:
-        if which in classes:
-            make_settings(classes[which], values, which)
-
-    fields = {name: set(cls.model_fields) for name, cls in classes.items()}
-    return validate_settings, fields
+    return validate_settings, setting_names()
 
 
 class _Reuse:

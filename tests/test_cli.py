@@ -3,27 +3,15 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 from PIL import Image
 
 
-def plaid(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run(
-        [sys.executable, "-m", "plaid_cli.cli", *args], capture_output=True, text=True,
-        timeout=300,
-    )
-    if check:
-        assert proc.returncode == 0, proc.stderr
-    return proc
-
-
-def test_version():
+def test_version(plaid):
     assert "plaid 0.1.0" in plaid("--version").stdout
 
 
-def test_env_list_json_names_every_task_with_its_spaces():
+def test_env_list_json_names_every_task_with_its_spaces(plaid):
     rows = json.loads(plaid("env", "list", "--json").stdout)
     assert [r["task"] for r in rows] == ["flat", "incline", "steps", "slopes", "gaps", "mixed"]
     gaps = rows[4]
@@ -33,18 +21,18 @@ def test_env_list_json_names_every_task_with_its_spaces():
     assert gaps["params"]["width_min"] == 0.25 and gaps["params"]["depth_max"] == 0.9
 
 
-def test_env_list_table():
+def test_env_list_table(plaid):
     assert "plaid/Biped2D-Slopes-v0" in plaid("env", "list").stdout.replace("\n", "")
 
 
-def test_render_reference_gif(tmp_path):
+def test_render_reference_gif(plaid, tmp_path):
     out = tmp_path / "sub" / "gaps.gif"
     plaid("render", "--task", "gaps", "-o", str(out), "--seconds", "0.5")
     im = Image.open(out)
     assert im.n_frames == 15 and im.size == (640, 360)
 
 
-def test_unknown_task_is_a_clear_error_not_a_traceback(tmp_path):
+def test_unknown_task_is_a_clear_error_not_a_traceback(plaid, tmp_path):
     proc = plaid("render", "--task", "gapz", "-o", str(tmp_path / "x.gif"), check=False)
     assert proc.returncode == 2
     assert "unknown task 'gapz'" in proc.stderr and "gaps" in proc.stderr
@@ -52,18 +40,18 @@ def test_unknown_task_is_a_clear_error_not_a_traceback(tmp_path):
     assert not (tmp_path / "x.gif").exists()
 
 
-def test_bad_output_suffix_is_a_clear_error(tmp_path):
+def test_bad_output_suffix_is_a_clear_error(plaid, tmp_path):
     proc = plaid("render", "-o", str(tmp_path / "x.avi"), "--seconds", "0.2", check=False)
     assert proc.returncode == 2 and "x.avi" in proc.stderr
     assert "Traceback" not in proc.stderr
 
 
-def test_usage_error_exit_code():
+def test_usage_error_exit_code(plaid):
     proc = plaid("render", "--seconds", "-3", check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
 
 
-def test_eval_scores_the_same_episodes_under_both_reward_presets(tmp_path):
+def test_eval_scores_the_same_episodes_under_both_reward_presets(plaid, tmp_path):
     out = tmp_path / "e.json"
     p = plaid("eval", "models/flat.pt", "--tasks", "flat", "--episodes", "2", "--seconds", "1",
               "--reward", "paper,terrainrl", "--json", str(out))
@@ -79,8 +67,56 @@ def test_eval_scores_the_same_episodes_under_both_reward_presets(tmp_path):
     assert bad.returncode != 0 and "Traceback" not in bad.stderr and "preset" in bad.stderr
 
 
-def test_render_a_policy_on_several_terrains_in_one_gif(tmp_path):
+def test_render_a_policy_on_several_terrains_in_one_gif(plaid, tmp_path):
     one, two = tmp_path / "one.gif", tmp_path / "two.gif"
     plaid("render", "models/flat.pt", "--task", "flat", "--seconds", "0.5", "-o", str(one))
     plaid("render", "models/flat.pt", "--task", "flat,steps", "--seconds", "0.5", "-o", str(two))
     assert Image.open(two).n_frames == 2 * Image.open(one).n_frames
+
+
+def test_help_lists_each_options_choices(plaid):
+    env = {"COLUMNS": "200"}  # one line per option, whatever the terminal
+    assert "ppo|ptd" in plaid("train", "--help", env=env).stdout
+    assert "paper|terrainrl" in plaid("train", "--help", env=env).stdout
+    assert "paper|terrainrl" in plaid("eval", "--help", env=env).stdout
+    assert "text|mermaid|dot" in plaid("plan", "--help", env=env).stdout
+    assert "local|ray" in plaid("run", "--help", env=env).stdout
+    assert "zero|small" in plaid("inject", "--help", env=env).stdout
+
+
+def test_the_choices_are_the_registries():
+    from plaid_cli import cli
+    from plaid_cli.learn.registry import learners
+    from plaid_cli.sim.rewards import PRESETS
+
+    assert {c.value for c in cli.Learner} == set(learners()) - {"distill"}
+    assert [c.value for c in cli.RewardPreset] == list(PRESETS)
+    assert str(cli.Learner.ptd) == f"{cli.Learner.ptd}" == "ptd"
+
+
+def test_a_word_not_among_the_choices_is_a_usage_error_naming_them(plaid, tmp_path):
+    wide = {"COLUMNS": "200"}  # the usage error's box unwrapped
+    p = plaid("plan", "curricula/quickstart.yaml", "--format", "svg", check=False, env=wide)
+    assert p.returncode == 2 and "'text', 'mermaid', 'dot'" in p.stderr
+    p = plaid("train", "-o", tmp_path / "x.pt", "--reward", "nice", check=False, env=wide)
+    assert p.returncode == 2 and "'paper', 'terrainrl'" in p.stderr
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_train_algo_distill_points_to_plaid_distill(plaid, tmp_path):
+    for args in (["--algo", "distill"], ["--algo=distill"]):
+        p = plaid("train", "-o", tmp_path / "x.pt", *args, check=False)
+        assert p.returncode == 2 and p.stdout == ""
+        (line,) = p.stderr.strip().splitlines()  # one paragraph
+        assert line.startswith("error: ") and "plaid distill --experts" in line
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_runs_option_is_where_run_steps_are_found(plaid, tmp_path):
+    runs = tmp_path / "elsewhere"
+    for cmd in (["eval", "plaid:learn-flat", "--episodes", "1"],
+                ["render", "plaid:learn-flat", "-o", tmp_path / "x.gif"]):
+        p = plaid(*cmd, "--runs", runs, check=False)
+        assert p.returncode == 2 and f"under {runs}" in p.stderr
+    p = plaid("validate", "curricula/quickstart.yaml", "--runs", runs)
+    assert "valid" in p.stdout and not runs.exists()

@@ -17,6 +17,7 @@ from rich.console import Console
 from rich.table import Table
 
 from . import __version__
+from .curriculum.fields import INJECT_INITS, LEARNERS, REWARDS
 from .errors import PlaidError
 
 app = typer.Typer(
@@ -40,10 +41,11 @@ RUNS_DIR = Path("models")
 
 
 # The choices of the options that take one of a fixed set of words, as enums so that
-# --help lists them and a wrong word is a usage error naming the right ones. They are
-# spelled out here rather than read from their registries (learn.train.learners(),
-# sim.rewards.PRESETS), which would import torch or MuJoCo at every start of the CLI;
-# tests/test_cli.py checks that they match.
+# --help lists them and a wrong word is a usage error naming the right ones. The
+# learners, reward presets and injection inits are the curriculum language's lists
+# (curriculum/fields.py, checked against the learner registry, sim.rewards.PRESETS and
+# policy.inject by tests/test_schema.py); reading those registries here would import
+# torch or MuJoCo at every start of the CLI.
 class _Choice(str, Enum):
     """One word of a fixed set; ``str()`` and f-strings give the word."""
 
@@ -51,41 +53,15 @@ class _Choice(str, Enum):
         return self.value
 
 
-class Learner(_Choice):
-    """RL learners of ``plaid train`` (distillation is ``plaid distill``)."""
-
-    ppo = "ppo"
-    ptd = "ptd"
+def _choices(name: str, words) -> type[_Choice]:
+    return _Choice(name, {w: w for w in words})  # type: ignore[return-value]
 
 
-class RewardPreset(_Choice):
-    """Reward presets (sim/rewards.py)."""
-
-    paper = "paper"
-    terrainrl = "terrainrl"
-
-
-class PlanFormat(_Choice):
-    """What ``plaid plan`` prints: a table, or the step graph for Mermaid or Graphviz."""
-
-    text = "text"
-    mermaid = "mermaid"
-    dot = "dot"
-
-
-class Executor(_Choice):
-    """Where ``plaid run`` runs the steps."""
-
-    local = "local"
-    ray = "ray"
-
-
-class InjectInit(_Choice):
-    """How ``plaid inject`` initialises the new input branch (policy/inject.py)."""
-
-    zero = "zero"
-    small = "small"
-
+Learner = _choices("Learner", LEARNERS)  # plaid train; distillation is plaid distill
+RewardPreset = _choices("RewardPreset", REWARDS)
+InjectInit = _choices("InjectInit", INJECT_INITS)  # the new input branch's weights
+PlanFormat = _choices("PlanFormat", ("text", "mermaid", "dot"))  # table, Mermaid, Graphviz
+Executor = _choices("Executor", ("local", "ray"))  # where plaid run runs the steps
 
 RunsOpt = Annotated[Path, typer.Option(
     "--runs", help="Where runs are stored (<runs>/<curriculum>/<seed>).")]
@@ -154,6 +130,8 @@ def env_list(
 
 ResumeOpt = Annotated[bool, typer.Option(help="Continue an interrupted run from its checkpoint.")]
 ForceOpt = Annotated[bool, typer.Option(help="Discard an interrupted run's checkpoint.")]
+EvalEpisodesOpt = Annotated[int, typer.Option(
+    help="Evaluation episodes per task at the end (0: none).", min=0)]
 TensorBoardOpt = Annotated[Optional[Path], typer.Option(
     "--tensorboard", metavar="DIR",
     help="Also write TensorBoard events (the metrics' names) to DIR/<run>; needs "
@@ -197,14 +175,12 @@ def train(
         Optional[str], typer.Option(help="Feature groups of a new policy, e.g. character,terrain.")
     ] = None,
     reward: Annotated[RewardPreset, typer.Option(help="Reward preset.")] = RewardPreset.paper,
-    set_: Annotated[
-        Optional[list[str]],
-        typer.Option("--set", help="Learner setting key=value (repeatable), e.g. --set lr=1e-4."),
-    ] = None,
+    set_: Annotated[Optional[list[str]], typer.Option(
+        "--set", help="Learner setting key=value (repeatable), e.g. --set lr=1e-4.")] = None,
     resume: ResumeOpt = False,
     force: ForceOpt = False,
     checkpoint_every: Annotated[float, typer.Option(help="Seconds between checkpoints.", min=1)] = 60.0,
-    eval_episodes: Annotated[int, typer.Option(help="Evaluation episodes at the end (0: none).", min=0)] = 5,
+    eval_episodes: EvalEpisodesOpt = 5,
     tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Train a policy by RL (PPO or PTD) on one or more tasks."""
@@ -234,7 +210,7 @@ def eval_(
     seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=0.1, max=100)] = 20.0,
     seed: Annotated[Optional[int], typer.Option(help="Evaluation terrain seed.")] = None,
     reward: Annotated[str, typer.Option(
-        metavar="PRESET[,PRESET]",
+        metavar="<" + "|".join(p.value for p in RewardPreset) + ">[,...]",
         help="Reward preset(s) to score with, comma-separated: "
              + ", ".join(p.value for p in RewardPreset)
              + " (paper,terrainrl prints both side by side).")] = "paper",
@@ -377,13 +353,11 @@ def distill(
     ] = None,
     samples: Annotated[int, typer.Option(help="Environment samples.", min=1)] = 300_000,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    set_: Annotated[
-        Optional[list[str]],
-        typer.Option("--set", help="Distillation setting key=value, e.g. --set loss=kl."),
-    ] = None,
+    set_: Annotated[Optional[list[str]], typer.Option(
+        "--set", help="Distillation setting key=value (repeatable), e.g. --set loss=kl.")] = None,
     resume: ResumeOpt = False,
     force: ForceOpt = False,
-    eval_episodes: Annotated[int, typer.Option(help="Evaluation episodes per task (0: none).", min=0)] = 5,
+    eval_episodes: EvalEpisodesOpt = 5,
     tensorboard: TensorBoardOpt = None,
 ) -> None:
     """Multi-task DAgger distillation of task experts into one student policy."""

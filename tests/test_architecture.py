@@ -2,7 +2,8 @@
 kind (sinusoidal bumps) is registered from here, without editing src/, and the biped walks
 on it through the same code paths as a built-in terrain: parameters validated, a course
 generated, a batched env and a Gymnasium env built, reset and stepped, the terrain
-features observed. The registration is undone after each test (monkeypatch)."""
+features observed, a policy trained and evaluated on it. The registration is undone after
+each test (monkeypatch)."""
 
 from __future__ import annotations
 
@@ -104,3 +105,16 @@ def test_a_gymnasium_id_for_it(bumps):
         env.close()
     finally:
         del gym.registry[eid]
+
+
+def test_a_policy_trains_on_it_and_is_evaluated_on_it(bumps, tmp_path):
+    from plaid_cli.learn.train import TrainConfig, train
+    from plaid_cli.policy import artifact
+
+    out = tmp_path / "bumpy.pt"
+    m = train(TrainConfig(out=out, tasks=[bumps], samples=256, eval_episodes=1,
+                          eval_seconds=0.5,
+                          settings={"num_envs": 4, "horizon": 32, "minibatch": 64}))
+    assert m["tasks"] == ["bumpy"] and m["samples"] == 256
+    assert m["evaluation"]["bumpy"]["episodes"] == 1
+    assert artifact.read_manifest(out)["sha256"] == m["sha256"]

@@ -678,9 +678,9 @@ def _refuse_train_distill(argv: list[str]) -> None:
     pairs = zip(argv, argv[1:] + [""])
     if any(a == "--algo=distill" or (a == "--algo" and b == "distill") for a, b in pairs):
         raise PlaidError(
-            "plaid train learns by RL (--algo ppo or ptd). Distillation of task experts "
-            "into one student is its own command: plaid distill --experts TASK=EXPERT.pt "
-            "[TASK=EXPERT.pt ...] -o STUDENT.pt (see plaid distill --help)")
+            f"plaid train learns by RL (--algo {' or '.join(LEARNERS)}). Distillation of "
+            "task experts into one student is its own command: plaid distill --experts "
+            "TASK=EXPERT.pt [TASK=EXPERT.pt ...] -o STUDENT.pt (see plaid distill --help)")
 
 
 def main() -> None:

@@ -4,8 +4,6 @@ losses on hand-made data, prioritised allocation, refusals, and a tiny CLI run."
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -80,7 +78,7 @@ def test_prioritised_reallocation_labels_samples_by_the_terrain_they_were_taken_
     assert (names == "gaps").any() and (names == "flat").any()  # the switch happened
 
 
-def test_cli_distill_anneals_within_its_sample_budget(tmp_path):
+def test_cli_distill_anneals_within_its_sample_budget(tmp_path, plaid):
     tiny = ["--set", "num_envs=4", "--set", "horizon=8", "--set", "minibatch=16"]
     flat = tmp_path / "flat.pt"
     plaid("train", "--task", "flat", "--samples", 32, *tiny, "-o", flat, "--eval-episodes", 0)
@@ -158,16 +156,7 @@ def test_student_must_read_what_its_experts_read():
         check_experts(sighted, [Expert("flat", other, "z")], "s")
 
 
-def plaid(*args, check=True):
-    p = subprocess.run([sys.executable, "-m", "plaid_cli.cli", *map(str, args)],
-                       capture_output=True, text=True, timeout=300)
-    if check:
-        assert p.returncode == 0, p.stderr
-    assert "Traceback" not in p.stderr
-    return p
-
-
-def test_cli_inject_then_distill(tmp_path):
+def test_cli_inject_then_distill(tmp_path, plaid):
     tiny = ["--set", "num_envs=4", "--set", "horizon=16"]
     flat, sighted, incline, student = (tmp_path / n for n in
                                        ("flat.pt", "flat_s.pt", "incline.pt", "fi.pt"))

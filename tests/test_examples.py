@@ -57,10 +57,10 @@ def test_the_evaluated_policy_applies_the_targets_the_env_applies_in_training():
     obs, _ = env.reset(seed=0)
     u = env.unwrapped
     for _ in range(20):
-        targets = walker.act(u._obs[None])[0]
+        targets = walker.act(u.full_obs[None])[0]
         a, _ = model.predict(obs, deterministic=True)
         obs, _, term, trunc, _ = env.step(a)
-        assert np.array_equal(u._vec._ctrl[0], np.clip(targets, biped.JOINT_LOW, biped.JOINT_HIGH))
+        assert np.array_equal(u.targets, np.clip(targets, biped.JOINT_LOW, biped.JOINT_HIGH))
         if term or trunc:
             obs, _ = env.reset()
 

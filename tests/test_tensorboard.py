@@ -8,7 +8,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -29,18 +28,6 @@ EVENTS = "events.out.tfevents.*"
 @pytest.fixture(autouse=True)
 def _no_inherited_dir(monkeypatch):
     monkeypatch.delenv(tblog.ENV_VAR, raising=False)
-
-
-def plaid(*args, cwd=None, check=True, env=None, pre=""):
-    """The CLI in a fresh interpreter; ``pre``: Python run before it (to hide a package)."""
-    code = f"import sys; {pre}\nfrom plaid_cli.cli import main; sys.argv = ['plaid'] + sys.argv[1:]; main()"
-    p = subprocess.run([sys.executable, "-c", code, *map(str, args)], cwd=cwd, text=True,
-                       capture_output=True, timeout=600,
-                       env={**os.environ, "OMP_WAIT_POLICY": "PASSIVE", **(env or {})})
-    if check:
-        assert p.returncode == 0, p.stderr + p.stdout
-    assert "Traceback" not in p.stderr
-    return p
 
 
 def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
@@ -119,7 +106,7 @@ def test_resume_hides_events_logged_after_the_checkpoint(tmp_path):
 
 
 @needs_tb
-def test_cli_distill_and_run_write_one_run_per_step(tmp_path):
+def test_cli_distill_and_run_write_one_run_per_step(tmp_path, plaid):
     flat = tmp_path / "flat.pt"
     tiny = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
     plaid("train", "--task", "flat", "--samples", 64, *tiny, "-o", flat, "--eval-episodes", 0,
@@ -161,7 +148,7 @@ steps:
     assert len(list((tmp_path / "from-file").rglob(EVENTS))) == 2
 
 
-def test_missing_tensorboard_is_one_clear_message(tmp_path):
+def test_missing_tensorboard_is_one_clear_message(tmp_path, plaid):
     hide = "sys.modules['torch.utils.tensorboard'] = None"
     p = plaid("train", "--task", "flat", "--samples", 64, "-o", tmp_path / "x.pt",
               "--tensorboard", tmp_path / "tb", check=False, pre=hide)

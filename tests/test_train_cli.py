@@ -4,10 +4,7 @@ render`` through the CLI, and interrupting (Ctrl-C, kill -9) and resuming a real
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,24 +13,14 @@ import pytest
 TINY = ["--set", "num_envs=4", "--set", "horizon=32", "--set", "minibatch=64"]
 
 
-def plaid(*args, check=True, timeout=300):
-    env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
-    p = subprocess.run([sys.executable, "-m", "plaid_cli.cli", *map(str, args)],
-                       capture_output=True, text=True, timeout=timeout, env=env)
-    if check:
-        assert p.returncode == 0, p.stderr
-    assert "Traceback" not in p.stderr
-    return p
-
-
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def trained(tmp_path_factory, plaid):
     out = tmp_path_factory.mktemp("train") / "flat.pt"
     plaid("train", "--task", "flat", "--samples", 512, *TINY, "-o", out, "--eval-episodes", 1)
     return out
 
 
-def test_train_writes_a_policy_with_its_manifest(trained):
+def test_train_writes_a_policy_with_its_manifest(trained, plaid):
     m = json.loads(plaid("models", "show", trained, "--json").stdout)
     assert m["learner"] == "ppo" and m["tasks"] == ["flat"] and m["samples"] >= 512
     assert m["command"].startswith("plaid train --task flat")
@@ -46,7 +33,7 @@ def test_train_writes_a_policy_with_its_manifest(trained):
     assert "ppo" in plaid("models", "show", trained).stdout
 
 
-def test_eval_prints_a_table_and_json(trained, tmp_path):
+def test_eval_prints_a_table_and_json(trained, tmp_path, plaid):
     js = tmp_path / "eval.json"
     p = plaid("eval", trained, "--tasks", "flat,gaps", "--episodes", 2, "--seconds", 1,
               "--json", js)
@@ -58,13 +45,13 @@ def test_eval_prints_a_table_and_json(trained, tmp_path):
         assert {"distance", "speed", "falls", "time_survived", "joint_error"} <= set(r)
 
 
-def test_render_a_policy(trained, tmp_path):
+def test_render_a_policy(trained, tmp_path, plaid):
     out = tmp_path / "walk.gif"
     plaid("render", trained, "--task", "flat", "-o", out, "--seconds", 1)
     assert out.stat().st_size > 1000
 
 
-def test_bad_policy_files_are_clear_errors(tmp_path):
+def test_bad_policy_files_are_clear_errors(tmp_path, plaid):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a policy at all")
     for path in (bad, tmp_path / "missing.pt"):
@@ -75,18 +62,6 @@ def test_bad_policy_files_are_clear_errors(tmp_path):
     p = plaid("train", "--task", "flat", "--set", "horizon=-3", "-o", tmp_path / "x.pt",
               check=False)
     assert p.returncode == 2 and "horizon" in p.stderr
-
-
-def _start(out: Path, samples: int):
-    env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
-    return subprocess.Popen(
-        [sys.executable, "-m", "plaid_cli.cli", "train", "--task", "flat", "--samples",
-         str(samples), *TINY, "-o", str(out), "--checkpoint-every", "1", "--eval-episodes", "0"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        # a shell that started us in the background may have set SIGINT to "ignore", and a
-        # Python child then keeps ignoring it; a user's terminal never does that
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
 
 
 def _rows(out: Path) -> list[dict]:
@@ -104,10 +79,11 @@ def _wait_for(pred, timeout=120):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
-def test_interrupt_then_resume_loses_nothing(tmp_path, sig):
+def test_interrupt_then_resume_loses_nothing(tmp_path, sig, plaid):
     out = tmp_path / "run.pt"
     ckpt = tmp_path / "run.ckpt.pt"
-    proc = _start(out, 10_000_000)
+    proc = plaid.start("train", "--task", "flat", "--samples", 10_000_000, *TINY, "-o", out,
+                       "--checkpoint-every", 1, "--eval-episodes", 0)
     # wait for a periodic checkpoint (every 1 s) and a few updates
     _wait_for(lambda: ckpt.exists() and len(_rows(out)) >= 4)
     proc.send_signal(sig)

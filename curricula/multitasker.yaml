@@ -3,7 +3,7 @@
 version: 1
 name: multitasker
 description: >-
-  Learn flat blind, inject terrain features, then learn flat..t_i jointly for each new task, each from the previous multi-task policy (section 6).
+  Learn flat blind, inject terrain features, then learn flat..t_i jointly for each new task, each from the previous multi-task policy (section 5.1, "Transfer Learning").
 defaults:
   learner: ppo
   reward: paper
@@ -11,4 +11,4 @@ defaults:
   seeds: [0]           # the paper reports 5 seeds: --seed 0 1 2 3 4
   eval: {episodes: 10, seconds: 20}
 strategy: multitasker
-order: [flat, incline, steps, slopes, gaps]   # the paper's task order (section 6)
+order: [flat, incline, steps, slopes, gaps]   # the paper's task order (section 5, "Results")

@@ -11,4 +11,4 @@ defaults:
   seeds: [0]           # the paper reports 5 seeds: --seed 0 1 2 3 4
   eval: {episodes: 10, seconds: 20}
 strategy: parallel
-order: [flat, incline, steps, slopes, gaps]   # the paper's task order (section 6)
+order: [flat, incline, steps, slopes, gaps]   # the paper's task order (section 5, "Results")

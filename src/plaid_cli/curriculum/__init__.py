@@ -12,8 +12,9 @@ with positions), :mod:`.strategies` (a task order -> steps), :mod:`.overrides`
 (``--set``/``--budget``), :mod:`.graph` (a DAG), :mod:`.compile` and :mod:`.plan`
 (fingerprints, reasons, diagrams).
 
-No torch or mujoco here (DESIGN.md, one-way imports): terrain parameters and learner
-settings are checked through hooks the caller passes, or by the runner.
+No torch or mujoco here (the packages import one way: the runner imports the curriculum,
+the simulator and the learners; the curriculum imports neither): terrain parameters and
+learner settings are checked through hooks the caller passes, or by the runner.
 """
 
 from .compile import CompiledStep, compile_curriculum, expand_strategy, is_path_ref

@@ -2,7 +2,7 @@
 built from them.
 
 The lists name things that live in packages this one must not import (``plaid_cli.sim``
-imports mujoco, ``plaid_cli.learn`` torch; DESIGN.md, one-way imports), so they are
+imports mujoco, ``plaid_cli.learn`` torch, and this package imports neither), so they are
 repeated here once, and tests/test_schema.py checks them against those packages.
 """
 
@@ -46,7 +46,8 @@ policy, a distill step."""
 
 BUILTIN_BUDGETS: dict[str, dict[str, int]] = {
     # `smoke` runs in seconds (tests); `quick` in minutes to an hour; `paper` is the order of
-    # the paper's runs (FACTS.md: flat 1,500 rounds, transfers 400, distillation 100).
+    # the paper's runs (its original code: flat 1,500 rounds of 10 episodes, transfers 400
+    # rounds, distillation 100).
     "smoke": {"learn": 2048, "transfer": 2048, "distill": 2048},
     "quick": {"learn": 1_000_000, "transfer": 400_000, "distill": 300_000},
     # `hour`: the five-skill PLAID curriculum in about an hour on 2 cores (the shipped

@@ -3,9 +3,10 @@
 Every model forbids unknown keys and is strict about types (YAML already gives typed
 values, so ``"10"`` where a number belongs is a mistake to report, not to coerce).
 Learner settings are kept as plain mappings here: their models live in ``plaid_cli.learn``,
-which imports torch, and this package must not (DESIGN.md, one-way imports). The runner
-(or a ``validate_settings`` hook given to :func:`~.compile.compile_curriculum`) validates
-them against PPOSettings / PTDSettings / DistillSettings.
+which imports torch, and this package must not (it imports neither torch nor the packages
+that do; the runner imports it). The runner (or a ``validate_settings`` hook given to
+:func:`~.compile.compile_curriculum`) validates them against PPOSettings / PTDSettings /
+DistillSettings.
 
 A curriculum gives either explicit ``steps`` (each an id and one kind: ``learn``,
 ``inject``, ``distill`` or ``evaluate``; see :mod:`.specs`) or a ``strategy`` with a task
@@ -53,7 +54,8 @@ __all__ = ["BUDGET_KINDS", "BUILTIN_BUDGETS", "BUILTIN_TASK_NAMES", "FEATURE_GRO
 
 
 class EvalSettings(Strict):
-    """How evaluation episodes run (FACTS.md: evaluation episodes up to 100 s)."""
+    """How evaluation episodes run (the paper's evaluation: at most 100 s of simulated time
+    per episode, appendix, "Hyper Parameters and Training")."""
 
     episodes: int = Field(10, ge=1, le=1024, description="episodes per policy and task")
     seconds: float = Field(20.0, gt=0, le=100, description="simulated seconds per episode")

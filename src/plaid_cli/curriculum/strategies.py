@@ -6,10 +6,12 @@ section 4, "Progressive Learning") for a task order ``t0, t1, ..., tn``:
 - ``plaid``: learn t0 blind from scratch (or take ``start``), inject terrain; then for each
   new task ti: learn ti from the latest integrated policy (transfer), and distill all tasks
   so far into a student initialised from the new expert, the experts being the previous
-  integrated policy for t0..t(i-1) and the new policy for ti (FACTS.md, "Distillation").
+  integrated policy for t0..t(i-1) and the new policy for ti (appendix, "Distillation":
+  "initialize the policy from the most recently trained policy"; "the expert used to
+  generate actions for tasks 0-i is pi_i ... for task i+1 is pi_i+1").
 - ``multitasker``: learn t0 blind, inject terrain, then learn t0..ti jointly for each i, each
-  from the previous multi-task policy (section 6: "initialized from the final MultiTasker
-  model of the preceding task").
+  from the previous multi-task policy (section 5.1, "Transfer Learning": "initialized from
+  the final MultiTasker model of the preceding task").
 - ``parallel``: learn every task from scratch with terrain features, then one distillation.
 - ``tl_only``: learn t0 blind, inject terrain, then a chain of transfers t1, t2, ...;
   ``tl_only_distill`` adds a final distillation of every task's transfer result

@@ -1,8 +1,9 @@
 """PTD: the paper's Positive-Temporal-Difference actor-critic (CACLA, Van Hasselt 2012).
 
-Reads top to bottom like the paper's method section (``plaid-paper.tex``, "we use the PTD
-update proposed by vanHasselt2012") with the original code's numbers (FACTS.md, "Learner
-(PTD / CACLA actor-critic)"); every default is the original code's unless said:
+Reads top to bottom like the paper's method section (section 3.1, "Reinforcement
+Learning": "we use the PTD update proposed by vanHasselt2012") with the numbers of the
+paper's original code (its Theano learner, RL-Framework; the paper gives few); every
+default is the original code's unless said:
 
 - *collection*: every env of the batched biped acts each step; with probability ε per env
   per step the action is exploratory, the mean plus Gaussian noise of a fixed,
@@ -44,7 +45,7 @@ from .rollout import Step
 
 
 class PTDSettings(LearnerSettings):
-    """PTD hyperparameters; defaults are the original code's (FACTS.md) unless said."""
+    """PTD hyperparameters; defaults are the paper's original code's unless said."""
 
     steps_per_iterate: int = Field(
         32, ge=1, description="env steps (of all envs) collected before a block of updates"

@@ -9,8 +9,8 @@ A file is a ``torch.save``d plain dict::
      "extra": {name: tensor | plain python}}  # checkpoints: optimizer state etc.
 
 It holds only types ``torch.load(weights_only=True)`` accepts and is *always* read that
-way (DESIGN.md "Policy artifacts"): a file from the internet cannot run code here. Every
-failure (missing, truncated, foreign, malicious, too new, tampered, made for another
+way, never unpickled as arbitrary objects: a file from the internet cannot run code here.
+Every failure (missing, truncated, foreign, malicious, too new, tampered, made for another
 observation layout) is an ``ArtifactError`` that names the file and says what to do.
 
 The manifest's ``sha256`` is a content hash over the manifest (minus ``sha256``) and the

@@ -1,6 +1,9 @@
 """The planar biped: names, physical constants and the MuJoCo model.
 
-Numbers are the paper's character table (FACTS.md, "Character"); the MJCF beside this
+Numbers are those of the paper's character, "pd-biped": the torque limits are the paper's
+(appendix, "Agent design"); the masses (49 kg in all), lengths, joint limits, PD gains and
+control rates are those of the original TerrainRLSim character file ``biped2D_full.txt``
+(the paper says only "the dimensions and masses of the average adult"). The MJCF beside this
 module (``assets/biped2d.xml``) is the single source of geometry and is looked up by name.
 Joint order here is the action order, the clip order and the TerrainRLSim order
 (right leg, left leg, right arm, left arm, neck).
@@ -43,7 +46,8 @@ FALL_BODIES = (
 )
 FEET = ("foot_r", "foot_l")
 
-# Per-joint PD gains (kp N·m/rad, kd N·m·s/rad) and torque limits (N·m), paper table.
+# Per-joint PD gains (kp N·m/rad, kd N·m·s/rad; the original code's) and torque limits
+# (N·m; the paper's appendix, "Agent design", and the code agree).
 KP = np.array([200, 200, 100, 200, 200, 100, 150, 100, 150, 100, 100], dtype=np.float64)
 KD = np.array([20, 20, 10, 20, 20, 10, 15, 10, 15, 10, 10], dtype=np.float64)
 TORQUE_LIMIT = np.array([150, 125, 100, 150, 125, 100, 100, 75, 100, 75, 50], dtype=np.float64)
@@ -51,8 +55,8 @@ TORQUE_LIMIT = np.array([150, 125, 100, 150, 125, 100, 100, 75, 100, 75, 50], dt
 JOINT_LOW = np.array([-0.5, -3.0, -1.57, -0.5, -3.0, -1.57, -1.2, 0.0, -1.2, 0.0, -0.57])
 JOINT_HIGH = np.array([2.57, 0.0, 1.57, 2.57, 0.0, 1.57, 3.0, 2.8, 3.0, 2.8, 0.57])
 
-CONTROL_HZ = 30.0  # policy rate (paper)
-PHYSICS_HZ = 600.0  # PD / physics rate (paper); the MJCF timestep
+CONTROL_HZ = 30.0  # policy rate (original code)
+PHYSICS_HZ = 600.0  # PD / physics rate (original code); the MJCF timestep
 SUBSTEPS = int(round(PHYSICS_HZ / CONTROL_HZ))
 #: height of the pelvis (torso frame) above z = 0 in the MJCF's default pose
 PELVIS_Z0 = 0.78

@@ -5,7 +5,9 @@ A policy declares the groups it reads (``character`` for a blind policy, ``chara
 in ``GROUP_ORDER``, so that networks with different inputs (a blind expert and a sighted
 student in distillation) read their own slices of one observation.
 
-``character`` (51 numbers, FACTS.md "Observations"):
+``character`` (51 numbers; the paper's appendix, "Agent design", gives 50, the relative
+positions and velocities of the links; the original code has 54, with a 4-bin one-hot of
+the phase):
 
 ====================  =====  ==========================================  ===============
 entries               count  meaning                                     bounds

@@ -1,10 +1,11 @@
 """Per-step rewards as named terms, each in [0, 1], with weights summing to 1.
 
-Two presets (FACTS.md, "Reward"):
+Two presets:
 
-- ``paper`` (default): the three ideas of Berseth et al. 2018, section 5 — forward velocity
-  toward the target speed, imitation of the reference pose (joint angles and angular
-  velocities, split into two terms), and a torque penalty expressed as a [0, 1] term.
+- ``paper`` (default): the three terms of Berseth et al. 2018 (appendix, "Agent design";
+  the paper gives no weights or scales) — forward velocity toward the target speed,
+  imitation of the reference pose (joint angles and angular velocities, split into two
+  terms), and a torque penalty expressed as a [0, 1] term.
 - ``terrainrl``: the original TerrainRLSim code's five imitation terms and weights
   (pose, joint velocity, end effectors, root height, centre-of-mass velocity).
 

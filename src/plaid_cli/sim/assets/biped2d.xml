@@ -1,8 +1,10 @@
 <!--
   plaid's planar biped ("pd-biped" of Berseth et al. 2018, section 5 / appendix).
-  Written for this project from the paper's body table (see FACTS.md): 12 boxes, a planar
-  root (x, z, pitch) and 11 hinges, PD position servos with per-joint gains and torque
-  limits. Units: metres, kilograms, radians, seconds.
+  Written for this project from the dimensions of the paper's character (masses, lengths,
+  joint limits and PD gains as in the original TerrainRLSim file biped2D_full.txt; torque
+  limits as in the paper's appendix): 12 boxes, a planar root (x, z, pitch) and 11 hinges,
+  PD position servos with per-joint gains and torque limits. Units: metres, kilograms,
+  radians, seconds.
 
   Conventions: x forward, z up, y lateral (left +). Every hinge turns about -y, so a
   positive angle is counter-clockwise when seen with x to the right and z up: positive hip

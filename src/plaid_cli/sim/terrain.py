@@ -11,8 +11,8 @@ the features begin there. A new terrain per episode comes from the caller's
 ``np.random.Generator``: :func:`generate` is deterministic given the generator's state.
 
 The default parameters are those of Berseth et al. 2018 ("Progressive Reinforcement
-Learning with Distillation for Multi-Skilled Motion Control"), section 5 (see FACTS.md,
-"Terrains"); the gaps' depth is from the paper's code. The parameter models below
+Learning with Distillation for Multi-Skilled Motion Control"), appendix ("Agent design",
+"Terrain Types"); the gaps' depth is from the paper's code. The parameter models below
 (``FlatParams`` ... ``MixedParams``) are the one source of these numbers: :func:`summary`
 and :func:`describe` (``plaid env list``), the list that ends this docstring and the
 "Defaults" line of each model's docstring are generated from them, and a test checks the

@@ -43,13 +43,21 @@ def local_bumps(u: np.ndarray, length: float, p: BumpsParams, rng: np.random.Gen
 
 # -- step 3: register both (and the words plaid env list prints) --------------------------
 @pytest.fixture
-def bumps(monkeypatch):
-    monkeypatch.setitem(terrain.TERRAINS, KIND, BumpsParams)
-    monkeypatch.setitem(terrain._LOCAL, KIND, local_bumps)
-    monkeypatch.setitem(terrain.LAYOUT, KIND, "smooth bumps, 5 cm high, 2 m apart")
-    monkeypatch.setitem(terrain.SUMMARY, KIND, "bumps 5 cm, every 2 m")
+def bumps():
+    terrain.register(KIND, BumpsParams, local_bumps, layout="smooth bumps, 5 cm high, 2 m apart",
+                     summary="bumps 5 cm, every 2 m")
     # step 4: a task on it (a TaskSpec; BUILTIN_TASKS would make it a built-in task)
-    return TaskSpec(name="bumpy", terrain=KIND)
+    yield TaskSpec(name="bumpy", terrain=KIND)
+    terrain.unregister(KIND)
+    assert KIND not in terrain.TERRAINS
+
+
+def test_registration_refuses_to_replace_a_kind(bumps):
+    with pytest.raises(ConfigError, match="already registered"):
+        terrain.register("steps", BumpsParams, local_bumps, "x", "x")
+    with pytest.raises(ConfigError, match="built in"):
+        terrain.unregister("gaps")
+    assert terrain.TERRAINS["steps"] is not BumpsParams
 
 
 def test_parameters_are_validated_like_a_builtin_terrains(bumps):

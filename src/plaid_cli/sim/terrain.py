@@ -166,7 +166,7 @@ class GapsParams(BaseModel):
 class MixedParams(BaseModel):
     """Sections of random length, each a random kind with that kind's own parameters.
 
-    Paper (section 5): "a combination of the above terrains where a portion is randomly
+    Paper (appendix, Terrain Types): "a combination of the above terrains where a portion is randomly
     chosen from the above terrain types". Each section is laid out by its kind's own
     generator with that task's default parameters, unless ``section_params`` overrides
     some of them for that kind. Section
@@ -367,7 +367,8 @@ class Terrain:
         """``(N, n)`` ground heights at ``n`` points equally spaced from ``root_x - behind``
         to ``root_x + ahead``, relative to the ground height under the root.
 
-        Paper (section 5): 50 heights from 0.5 m behind to 3 m ahead of the character.
+        50 heights (the paper); from 0.5 m behind to 3 m ahead of the character (the
+        original code's range).
         """
         from .observations import terrain_features  # the env's own implementation
 
@@ -531,6 +532,30 @@ _LOCAL: dict[str, _Local] = {
     "slopes": _local_slopes,
     "gaps": _local_gaps,
 }
+
+
+def register(kind: str, params: type[BaseModel], generator: _Local, layout: str,
+             summary: str) -> None:
+    """Add a terrain kind from outside this module (docs/ARCHITECTURE.md, "Add a terrain").
+
+    params: its parameter model (pydantic, ``extra="forbid"``, every field defaulted);
+    generator: ``f(u, length, params, rng) -> (heights at u, height at length)`` over the
+    local distances ``u`` past the start zone; layout, summary: the line ``plaid env list``
+    prints and the few words of the README's terrain table. A task on it is then
+    ``TaskSpec(name, terrain=kind)``. Built-in kinds cannot be replaced.
+    """
+    if kind in TERRAINS:
+        raise ConfigError(f"terrain kind {kind!r} is already registered; pick another name "
+                          f"(registered: {', '.join(TERRAINS)})")
+    TERRAINS[kind], _LOCAL[kind], LAYOUT[kind], SUMMARY[kind] = params, generator, layout, summary
+
+
+def unregister(kind: str) -> None:
+    """Remove a kind added with :func:`register` (a built-in kind stays)."""
+    if kind in _DEFAULTS:
+        raise ConfigError(f"terrain kind {kind!r} is built in and cannot be removed")
+    for table in (TERRAINS, _LOCAL, LAYOUT, SUMMARY):
+        table.pop(kind, None)
 
 
 def _fit_span(heights: np.ndarray) -> np.ndarray:

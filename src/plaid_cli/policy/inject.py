@@ -1,4 +1,4 @@
-"""Input injection (Berseth et al. 2018, section 4.3): add feature groups to a policy
+"""Input injection (Berseth et al. 2018, section 5.2 and the appendix): add feature groups to a policy
 without changing what it computes.
 
 The new network is the old design plus the new input branch. Every old weight is copied;

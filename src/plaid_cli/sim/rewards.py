@@ -51,7 +51,8 @@ class RewardConfig(BaseModel):
     weights: dict[str, float] | None = Field(
         None, description="term -> weight; omitted terms keep the preset's weight"
     )
-    target_speed: float = Field(1.0, ge=0.0, le=5.0, description="m/s, paper section 5")
+    target_speed: float = Field(1.0, ge=0.0, le=5.0,
+                                description="m/s, the paper's appendix, Agent design")
     velocity_scale: float = Field(2.0, gt=0, description="exp(-s * (v - target)^2), v in m/s")
     pose_scale: float = Field(2.0, gt=0, description="exp(-s * weighted sum of rad^2)")
     joint_velocity_scale: float = Field(

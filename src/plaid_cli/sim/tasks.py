@@ -1,8 +1,8 @@
 """Tasks: a named terrain with its parameters, and the versioned Gymnasium ids.
 
 A task is what a policy is trained and evaluated on. The six built-in tasks are the
-paper's terrains with the paper's parameter ranges (section 5); a curriculum may define
-more tasks from the same terrain kinds with other parameters.
+paper's terrains with the paper's parameter ranges (the paper's appendix, Terrain Types);
+a curriculum may define more tasks from the same terrain kinds with other parameters.
 
 Env id version history:
 - ``v0``: first release (pd-biped, 600 Hz PD, 30 Hz policy, 256-action episodes).

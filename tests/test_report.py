@@ -202,3 +202,13 @@ def test_the_committed_results_regenerate_from_the_committed_run_records():
     finally:
         os.chdir(cwd)
     assert md in text
+
+
+def test_cli_report_writes_the_page_and_refuses_a_non_run(plaid, tmp_path):
+    p = plaid("report", *_runs(FIXTURE), "-o", tmp_path / "rep", "--no-gif", "--name",
+              "README.md")
+    page = (tmp_path / "rep" / "README.md").read_text()
+    assert report.tables([report.load_run(r) for r in _runs(FIXTURE)]) in page
+    assert "README.md" in p.stdout
+    bad = plaid("report", tmp_path, "-o", tmp_path / "x", "--no-gif", check=False)
+    assert bad.returncode != 0 and "not a plaid run directory" in bad.stderr + bad.stdout

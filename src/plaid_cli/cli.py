@@ -599,11 +599,20 @@ def report(
         help="Run directories (<runs>/<curriculum>/<seed>, e.g. models/plaid/0).")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Report folder.")] = Path("report"),
     gif: Annotated[bool, typer.Option(help="Render each final policy on mixed terrain.")] = True,
+    mixed: Annotated[bool, typer.Option(
+        help="Evaluate each final policy on mixed terrain (zero-shot) where no stored "
+             "evaluation of it exists; stored beside the run as mixed_zero_shot.json.")] = False,
+    mixed_episodes: Annotated[int, typer.Option(min=1, help="Mixed-terrain episodes.")] = 10,
+    mixed_seconds: Annotated[float, typer.Option(min=1, help="Seconds per mixed episode.")] = 60.0,
+    name: Annotated[str, typer.Option(help="File name of the Markdown page.")] = "report.md",
 ) -> None:
-    """Markdown + PNG report: learning curves, final-policy and forgetting tables, GIFs."""
+    """Markdown + PNG comparison of finished runs: learning curves; Tables 1-2 with the
+    paper's numbers; falls; PLAID against each baseline (95 % Welch interval); cost;
+    mixed terrain zero-shot; GIFs."""
     from .report import make_report
 
-    md = make_report(run_dirs, output, gif=gif)
+    md = make_report(run_dirs, output, gif=gif, mixed=mixed, mixed_episodes=mixed_episodes,
+                     mixed_seconds=mixed_seconds, name=name)
     out.print(f"wrote {md}")
 
 

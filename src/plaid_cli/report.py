@@ -37,7 +37,7 @@ import numpy as np
 
 from .errors import PlaidError
 
-#: the paper's five tasks, in its order (section 6)
+#: the paper's five tasks, in its order (section 5, Results)
 PAPER_TASKS = ("flat", "incline", "steps", "slopes", "gaps")
 
 #: Berseth et al. 2018, Table 2 (final policy, average reward) and Table 1 (forgetting);
@@ -72,7 +72,7 @@ PAPER_ORDER = {
     "multitasker": (+1, "Table 2 average 0.698 vs 0.688"),
     "tl_only": (+1, "Table 2 average 0.698 vs 0.647"),
     "tl_only_distill": (-1, "Table 2 average 0.698 vs 0.723"),
-    "parallel": (+1, "section 6.1: Parallel 'leading to a less skilled policy'; no table figure"),
+    "parallel": (+1, "section 5.1: Parallel 'leading to a less skilled policy'; no table figure"),
 }
 #: display order of the methods (others follow, by name)
 METHOD_ORDER = ("plaid", "multitasker", "parallel", "tl_only", "tl_only_distill")

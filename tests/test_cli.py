@@ -7,8 +7,17 @@ import json
 from PIL import Image
 
 
-def test_version(plaid):
-    assert "plaid 0.1.0" in plaid("--version").stdout
+def test_version_is_the_packages_and_the_changelogs(plaid):
+    import re
+    from pathlib import Path
+
+    from plaid_cli import __version__
+
+    root = Path(__file__).resolve().parent.parent
+    declared = re.search(r'^version = "([^"]+)"', (root / "pyproject.toml").read_text(), re.M)
+    assert declared and declared.group(1) == __version__
+    assert f"## [{__version__}]" in (root / "CHANGELOG.md").read_text()
+    assert f"plaid {__version__}" in plaid("--version").stdout
 
 
 def test_env_list_json_names_every_task_with_its_spaces(plaid):

@@ -341,105 +341,137 @@ def run_curriculum(
 
 def _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command,
               make_executor=None):
-    blocked = [(r.seed, p) for r in runs for p in r.planned if p.status == "blocked"]
-    if blocked:
-        seed, p = blocked[0]
-        raise PlaidError(
-            f"{p.step.where}: step {p.step.id!r} (seed {seed}) cannot run: {p.detail or p.reason}"
-        )
-    for r in runs:
-        r.store.backfill_hashes()
-    pending: dict[Key, tuple[SeedRun, PlannedStep]] = {
-        (r.seed, p.step.id): (r, p) for r in runs for p in r.planned if p.runs
-    }
-    for r in runs:
-        for p in r.planned:
-            emit("plan", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
-                          "status": p.status, "reason": p.reason, "detail": p.detail,
-                          "samples": _samples(p)})
+    """Run every pending step of ``runs`` in dependency order; see :class:`_Scheduler`."""
+    return _Scheduler(cur, path, root, runs, jobs, checkpoint_every_s, emit, command,
+                      make_executor).run()
 
-    def ready(key: Key) -> bool:
-        r, p = pending[key]
-        return all((r.seed, parent) not in pending for parent in p.step.parents)
 
-    if make_executor is not None:  # another executor (Ray): no --jobs cap of its own
-        ex = make_executor(runs) if pending else _Inline(emit)
-        if getattr(ex, "unbounded", False):
-            jobs = len(pending)
-    else:
-        ex = _Inline(emit) if jobs <= 1 else _Processes()
-    state = {"signal": None}
+class _Scheduler:
+    """One scheduling loop over the runs' pending steps: start what is ready (up to
+    ``jobs`` at a time), record what finishes, and on a signal or a failure stop the
+    others cleanly (they checkpoint) before raising."""
 
-    def on_signal(signum, frame):
-        if state["signal"] is None:
-            state["signal"] = signum
-        if ex.inline:
-            if ex.current is not None:  # stop the step in this process (it checkpoints)
+    def __init__(self, cur, path, root, runs, jobs, checkpoint_every_s, emit, command,
+                 make_executor=None):
+        self.cur, self.path, self.root, self.runs = cur, path, root, runs
+        self.jobs, self.every, self.emit, self.command = jobs, checkpoint_every_s, emit, command
+        self.make_executor = make_executor
+        self.pending: dict[Key, tuple[SeedRun, PlannedStep]] = {}
+        self.running: set[Key] = set()
+        self.stopped: list[Key] = []
+        self.failure: PlaidError | None = None
+        self.signal: int | None = None
+        self.ex = None
+
+    def run(self):
+        self._check_blocked()
+        for r in self.runs:
+            r.store.backfill_hashes()
+        self.pending = {(r.seed, p.step.id): (r, p) for r in self.runs for p in r.planned
+                        if p.runs}
+        self._announce()
+        self.ex = self._executor()
+        old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            while self.pending:
+                if self.signal is None and self.failure is None:
+                    self._start_ready()
+                if not self.running:
+                    break
+                self._handle(*self.ex.next_event())
+        finally:
+            self.ex.close()
+            for s, h in old.items():
+                signal.signal(s, h)
+        self._raise_if_stopped()
+        return self.runs
+
+    def _check_blocked(self) -> None:
+        blocked = [(r.seed, p) for r in self.runs for p in r.planned if p.status == "blocked"]
+        if blocked:
+            seed, p = blocked[0]
+            raise PlaidError(f"{p.step.where}: step {p.step.id!r} (seed {seed}) cannot run: "
+                             f"{p.detail or p.reason}")
+
+    def _announce(self) -> None:
+        for r in self.runs:
+            for p in r.planned:
+                self.emit("plan", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
+                                   "status": p.status, "reason": p.reason, "detail": p.detail,
+                                   "samples": _samples(p)})
+
+    def _executor(self):
+        if self.make_executor is not None:  # another executor (Ray): no --jobs cap of its own
+            ex = self.make_executor(self.runs) if self.pending else _Inline(self.emit)
+            if getattr(ex, "unbounded", False):
+                self.jobs = len(self.pending)
+            return ex
+        return _Inline(self.emit) if self.jobs <= 1 else _Processes()
+
+    def _on_signal(self, signum, frame):
+        if self.signal is None:
+            self.signal = signum
+        if self.ex.inline:
+            if self.ex.current is not None:  # stop the step in this process (it checkpoints)
                 raise KeyboardInterrupt
         else:
-            ex.stop()
+            self.ex.stop()
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    running: set[Key] = set()
-    stopped: list[Key] = []
-    failure: PlaidError | None = None
-    try:
-        while pending:
-            if state["signal"] is None and failure is None:
-                for key in [k for k in pending if ready(k) and k not in running]:
-                    if len(running) >= max(jobs, 1):
-                        break
-                    r, p = pending[key]
-                    job = _job_for(cur, path, root, r, p, checkpoint_every_s, command)
-                    emit("start", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
-                                   "reason": p.reason, "resume": job.resume,
-                                   "samples": _samples(p), "reused": job.reuse_label})
-                    r.store.started(p)
-                    running.add(key)
-                    ex.submit(key, job)
-            if not running:
+    def _ready(self, key: Key) -> bool:
+        r, p = self.pending[key]
+        return all((r.seed, parent) not in self.pending for parent in p.step.parents)
+
+    def _start_ready(self) -> None:
+        for key in [k for k in self.pending if self._ready(k) and k not in self.running]:
+            if len(self.running) >= max(self.jobs, 1):
                 break
-            kind, key, payload = ex.next_event()
-            if kind == "progress":
-                emit("progress", {"seed": key[0], "step": key[1], "row": payload})
-                continue
-            if kind == "event":  # an executor's own news (Ray: a step's node, a lost node)
-                emit(*payload)
-                continue
-            running.discard(key)
-            if kind == "done":
-                r, p = pending.pop(key)
-                r.store.finished(p.step.id, payload)
-                emit("finish", {"seed": r.seed, "step": p.step.id, **payload})
-            elif kind == "interrupted":
-                stopped.append(key)
-                if state["signal"] is None:
-                    # a trainer stopped by a signal this process did not see (SIGTERM in a
-                    # step, sequential mode): the same clean stop
-                    code = getattr(payload, "exit_code", 130)
-                    state["signal"] = signal.SIGTERM if code == 143 else signal.SIGINT
-                    ex.stop()
-            else:
-                if failure is None:
-                    failure = payload
-                    ex.stop()  # the others checkpoint; a rerun resumes them
-                else:
-                    stopped.append(key)
-    finally:
-        ex.close()
-        for s, h in old.items():
-            signal.signal(s, h)
-    if failure is not None:
-        raise failure
-    if state["signal"] is not None:
-        sig = state["signal"]
+            r, p = self.pending[key]
+            job = _job_for(self.cur, self.path, self.root, r, p, self.every, self.command)
+            self.emit("start", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
+                                "reason": p.reason, "resume": job.resume,
+                                "samples": _samples(p), "reused": job.reuse_label})
+            r.store.started(p)
+            self.running.add(key)
+            self.ex.submit(key, job)
+
+    def _handle(self, kind: str, key: Key, payload) -> None:
+        if kind == "progress":
+            self.emit("progress", {"seed": key[0], "step": key[1], "row": payload})
+            return
+        if kind == "event":  # an executor's own news (Ray: a step's node, a lost node)
+            self.emit(*payload)
+            return
+        self.running.discard(key)
+        if kind == "done":
+            r, p = self.pending.pop(key)
+            r.store.finished(p.step.id, payload)
+            self.emit("finish", {"seed": r.seed, "step": p.step.id, **payload})
+        elif kind == "interrupted":
+            self.stopped.append(key)
+            if self.signal is None:
+                # a trainer stopped by a signal this process did not see (SIGTERM in a
+                # step, sequential mode): the same clean stop
+                code = getattr(payload, "exit_code", 130)
+                self.signal = signal.SIGTERM if code == 143 else signal.SIGINT
+                self.ex.stop()
+        elif self.failure is None:
+            self.failure = payload
+            self.ex.stop()  # the others checkpoint; a rerun resumes them
+        else:
+            self.stopped.append(key)
+
+    def _raise_if_stopped(self) -> None:
+        if self.failure is not None:
+            raise self.failure
+        if self.signal is None:
+            return
+        stopped = self.stopped
         exc = RunInterrupted(
-            f"interrupted by {signal.Signals(sig).name}"
+            f"interrupted by {signal.Signals(self.signal).name}"
             + (f" in step{'s' if len(stopped) > 1 else ''} "
                + ", ".join(f"{s!r} (seed {seed})" for seed, s in stopped) if stopped else "")
             + "; running steps saved checkpoints and every finished step is kept. "
-            f"Run `{command}` again to continue where it stopped."
+            f"Run `{self.command}` again to continue where it stopped."
         )
-        exc.exit_code = 143 if sig == signal.SIGTERM else 130
+        exc.exit_code = 143 if self.signal == signal.SIGTERM else 130
         raise exc
-    return runs

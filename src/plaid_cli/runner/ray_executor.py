@@ -129,13 +129,39 @@ def _ray_step(job: StepJob, inputs: dict[str, bytes], state: dict[str, bytes], w
     artifact's bytes (or, when stopped, the checkpoint's)."""
     import ray
 
-    from ..learn import tblog
-
     node_id = ray.get_runtime_context().get_node_id()
     w = _scratch(work)
     art = w / Path(job.artifact).name
     files = _state_files(art, job.kind)
-    # attempts of this submission (a retry after a killed worker finds its own token)
+    attempt = _prepare_scratch(w, files, job, state, token, node_id)
+    info = {"node_id": node_id, "host": socket.gethostname(), "pid": os.getpid(),
+            "attempt": attempt}
+    ckpt = files.get("checkpoint")
+    info["resumed_at"] = _ckpt_samples(ckpt) if ckpt is not None and ckpt.is_file() else 0
+    key = (job.seed, job.step_id)
+    if ray.get(reporter.hello.remote(key, info)):  # the run was stopped before we began
+        return {"kind": "interrupted", "files": {}, **info}
+    local = dataclasses.replace(job, refs=_write_inputs(w, job, inputs), artifact=str(art),
+                                resume=bool(ckpt is not None and ckpt.is_file()))
+    last = [0.0]
+
+    def on_update(row: dict) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 0.25:
+            last[0] = now
+            if ray.get(reporter.progress.remote(key, row)):  # stop: checkpoint and return
+                raise KeyboardInterrupt
+
+    out = _run_in_worker(local, on_update, art, files, info, tensorboard)
+    shutil.rmtree(w, ignore_errors=True)  # the driver now holds what it held
+    return out
+
+
+def _prepare_scratch(w: Path, files: dict[str, Path], job: StepJob, state: dict[str, bytes],
+                     token: str, node_id: str) -> int:
+    """This submission's attempt number (a retry after a killed worker finds its own
+    token); a first attempt starts from the driver's state unless the scratch folder
+    holds a newer checkpoint of the same step."""
     marker = w / "worker.json"
     try:
         prev = json.loads(marker.read_text())
@@ -155,13 +181,11 @@ def _ray_step(job: StepJob, inputs: dict[str, bytes], state: dict[str, bytes], w
                         files[k].write_bytes(data)
     marker.write_text(json.dumps({"token": token, "attempt": attempt, "pid": os.getpid(),
                                   "node_id": node_id, "host": socket.gethostname()}))
-    info = {"node_id": node_id, "host": socket.gethostname(), "pid": os.getpid(),
-            "attempt": attempt}
-    ckpt = files.get("checkpoint")
-    info["resumed_at"] = _ckpt_samples(ckpt) if ckpt is not None and ckpt.is_file() else 0
-    key = (job.seed, job.step_id)
-    if ray.get(reporter.hello.remote(key, info)):  # the run was stopped before we began
-        return {"kind": "interrupted", "files": {}, **info}
+    return attempt
+
+
+def _write_inputs(w: Path, job: StepJob, inputs: dict[str, bytes]) -> dict[str, str]:
+    """The step's input files written into the scratch folder; ref -> local path."""
     refs = {}
     src = w / "inputs"
     src.mkdir(exist_ok=True)
@@ -171,42 +195,37 @@ def _ray_step(job: StepJob, inputs: dict[str, bytes], state: dict[str, bytes], w
                    else f"{i}-{name}")
         p.write_bytes(data)
         refs[ref] = str(p)
-    local = dataclasses.replace(job, refs=refs, artifact=str(art),
-                                resume=bool(ckpt is not None and ckpt.is_file()))
-    last = [0.0]
+    return refs
 
-    def on_update(row: dict) -> None:
-        now = time.monotonic()
-        if now - last[0] >= 0.25:
-            last[0] = now
-            if ray.get(reporter.progress.remote(key, row)):  # stop: checkpoint and return
-                raise KeyboardInterrupt
+
+def _run_in_worker(local: StepJob, on_update, art: Path, files: dict[str, Path], info: dict,
+                   tensorboard: str | None) -> dict[str, Any]:
+    """Run the step's handler; its outcome (done, interrupted, error) with the bytes the
+    driver keeps."""
+    from ..learn import tblog
 
     old_tb = os.environ.pop(tblog.ENV_VAR, None)
     if tensorboard:
         os.environ[tblog.ENV_VAR] = tensorboard
     try:
         summary = run_step(local, on_update)
-        out = {"kind": "done", "summary": summary,
-               "files": _read({"artifact": art, **{k: v for k, v in files.items()
-                                                   if k != "checkpoint"}}), **info}
+        return {"kind": "done", "summary": summary,
+                "files": _read({"artifact": art, **{k: v for k, v in files.items()
+                                                    if k != "checkpoint"}}), **info}
     except KeyboardInterrupt:
-        out = {"kind": "interrupted", "files": _read(files), **info}
+        return {"kind": "interrupted", "files": _read(files), **info}
     except PlaidError as exc:
         if getattr(exc, "exit_code", 2) in (130, 143):
-            out = {"kind": "interrupted", "files": _read(files), **info}
-        else:
-            out = {"kind": "error", "message": str(exc), "code": exc.exit_code, **info}
+            return {"kind": "interrupted", "files": _read(files), **info}
+        return {"kind": "error", "message": str(exc), "code": exc.exit_code, **info}
     except Exception as exc:  # noqa: BLE001 - reported by the driver as a bug
-        out = {"kind": "error", "code": 70, **info,
-               "message": f"internal error in step {job.step_id!r}: {type(exc).__name__}: "
-                          f"{exc}; this is a bug in plaid"}
+        return {"kind": "error", "code": 70, **info,
+                "message": f"internal error in step {local.step_id!r}: {type(exc).__name__}: "
+                           f"{exc}; this is a bug in plaid"}
     finally:
         os.environ.pop(tblog.ENV_VAR, None)
         if old_tb is not None:
             os.environ[tblog.ENV_VAR] = old_tb
-    shutil.rmtree(w, ignore_errors=True)  # the driver now holds what it held
-    return out
 
 
 class _Reporter:

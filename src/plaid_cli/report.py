@@ -545,6 +545,7 @@ def make_report(run_dirs: list[Path], out: Path, gif: bool = True, mixed: bool =
 
 def _gifs(by: dict[str, list[RunSummary]], out: Path) -> list[str]:
     from .policy import artifact
+    from .evaluate import EVAL_SEED
     from .policy.playback import render_policy
 
     lines = ["## Final policies on the mixed terrain", ""]
@@ -554,7 +555,7 @@ def _gifs(by: dict[str, list[RunSummary]], out: Path) -> list[str]:
             continue
         pol, _ = artifact.load_policy(_local(r.dir, f"{r.final_policy}.pt"))
         gif_name = f"{method}_mixed.gif"
-        render_policy(pol, out / gif_name, task="mixed", seconds=8.0, seed=0)
+        render_policy(pol, out / gif_name, task="mixed", seconds=8.0, seed=EVAL_SEED)
         lines += [f"{method} (`{r.final_policy}`, seed {r.seed}):", "",
                   f"![{method}]({gif_name})", ""]
     return lines

@@ -446,13 +446,25 @@ def curve(run: RunSummary) -> list[dict]:
     return out
 
 
-def _task_series(c: list[dict], task: str) -> tuple[np.ndarray, np.ndarray]:
-    pts = [(p["x"], p["row"][f"charts/avg_reward/{task}"]) for p in c
-           if f"charts/avg_reward/{task}" in p["row"]]
-    if not pts:
-        return np.zeros(0), np.zeros(0)
-    x, y = zip(*pts)
-    return np.array(x), np.array(y)
+def _task_series(c: list[dict], task: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """One task's training curve, one (x, y) segment per step that trained on it."""
+    key = f"charts/avg_reward/{task}"
+    segments: dict[str, list[tuple[float, float]]] = {}
+    for p in c:
+        if key in p["row"]:
+            segments.setdefault(p["step"], []).append((p["x"], p["row"][key]))
+    return [(np.array([a for a, _ in pts]), np.array([b for _, b in pts]))
+            for pts in segments.values()]
+
+
+def _on_grid(segments: list[tuple[np.ndarray, np.ndarray]], grid: np.ndarray) -> np.ndarray:
+    """The segments interpolated onto grid; NaN where no segment covers it (a line then
+    breaks between steps instead of joining them)."""
+    out = np.full(grid.shape, np.nan)
+    for x, y in segments:
+        inside = (grid >= x[0]) & (grid <= x[-1])
+        out[inside] = np.interp(grid[inside], x, y)
+    return out
 
 
 def _phases(c: list[dict]) -> list[tuple[float, float, str]]:
@@ -476,7 +488,7 @@ def plot_curves(by: dict[str, list[RunSummary]], path: Path) -> None:
 
     curves = {m: [curve(r) for r in rs] for m, rs in by.items()}
     tasks = [t for t in _tasks([r for rs in by.values() for r in rs])
-             if any(len(_task_series(c, t)[0]) for cs in curves.values() for c in cs)]
+             if any(_task_series(c, t) for cs in curves.values() for c in cs)]
     n = max(len(tasks), 1)
     cols = min(n, 3)
     rows = math.ceil(n / cols)
@@ -484,16 +496,19 @@ def plot_curves(by: dict[str, list[RunSummary]], path: Path) -> None:
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, task in zip(axes.flat, tasks):
         for k, (method, cs) in enumerate(curves.items()):
-            series = [s for s in (_task_series(c, task) for c in cs) if len(s[0])]
+            series = [s for s in (_task_series(c, task) for c in cs) if s]
             if not series:
                 continue
             col = colours[k % len(colours)]
-            grid = np.linspace(max(x[0] for x, _ in series), min(x[-1] for x, _ in series), 200)
-            ys = np.array([np.interp(grid, x, y) for x, y in series])
-            ax.plot(grid, ys.mean(0), color=col, lw=1.2, label=f"{method} ({len(series)})")
+            lo = min(seg[0][0] for s in series for seg in s)
+            hi = max(seg[0][-1] for s in series for seg in s)
+            grid = np.linspace(lo, hi, 600)
+            ys = np.array([_on_grid(s, grid) for s in series])  # NaN: a seed not training it
+            mean = ys.mean(0)
+            ax.plot(grid, mean, color=col, lw=1.0, label=f"{method} ({len(series)})")
             if len(series) > 1:
-                ax.fill_between(grid, ys.mean(0) - ys.std(0, ddof=1),
-                                ys.mean(0) + ys.std(0, ddof=1), color=col, alpha=0.2, lw=0)
+                sd = ys.std(0, ddof=1)
+                ax.fill_between(grid, mean - sd, mean + sd, color=col, alpha=0.2, lw=0)
             for a, b, ph in _phases(cs[0]):
                 if ph == "distill":
                     ax.plot([a, b], [0.02 + 0.025 * k] * 2, color=col, lw=3,

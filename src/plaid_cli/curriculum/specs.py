@@ -25,7 +25,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import PurePosixPath
-from typing import Annotated, Any, ClassVar, NamedTuple
+from typing import Annotated, Any, ClassVar, Literal, NamedTuple
 
 from pydantic import AfterValidator, Field, model_validator
 from pydantic_core import PydanticCustomError
@@ -168,6 +168,24 @@ class StepSpec(Strict):
         raise NotImplementedError
 
 
+class NetworkOptions(Strict):
+    """The design of a fresh network (a learn step from scratch): the NetworkSpec fields
+    a curriculum may choose; each absent one keeps the network's default."""
+
+    action_prior: Literal["none", "reference"] | None = Field(
+        None, description="reference (default): the network outputs a correction to the "
+        "reference pose; none: it outputs the action itself (the paper's form)")
+    init_std: float | None = Field(None, gt=0, le=2,
+                                   description="initial exploration std, normalised units")
+    hidden: Annotated[list[Annotated[int, Field(ge=1)]],
+                      Field(min_length=2, max_length=2)] | None = Field(
+        None, description="the two hidden layer sizes (default [512, 256])")
+
+    def given(self) -> dict[str, Any]:
+        """The fields the file gives (absent ones contribute nothing to a fingerprint)."""
+        return self.model_dump(exclude_none=True)
+
+
 class LearnSpec(StepSpec):
     kind: ClassVar[str] = "learn"
     trains: ClassVar[bool] = True
@@ -182,6 +200,12 @@ class LearnSpec(StepSpec):
     budget: Budget | None = None
     reward: Reward | None = None
     features: FeatureList | None = None
+    network: NetworkOptions | None = Field(
+        None, description="a fresh network's design (from scratch only: a transfer "
+        "inherits its network)")
+    reset_std: float | None = Field(
+        None, gt=0, le=2, description="a transfer's exploration std, reset to this value "
+        "(normalised units) before training (from a policy only)")
 
     @model_validator(mode="after")
     def _one_task_key(self) -> "LearnSpec":
@@ -228,6 +252,14 @@ class LearnSpec(StepSpec):
         base = d.settings if learner == d.learner else {}
         feats = self._features(scope)
         names = self.task_names
+        if self.network is not None and self.from_ is not None:
+            raise scope.fail("learn.network", f"a learn step from {self.from_!r} inherits "
+                             "its network; `network:` belongs to a learn step from scratch "
+                             "(no `from`)")
+        if self.reset_std is not None and self.from_ is None:
+            raise scope.fail("learn.reset_std", "`reset_std:` resets a transferred "
+                             "policy's std; a learn step from scratch sets its std with "
+                             "`network: {init_std: ...}`")
         params = {
             "tasks": [scope.task_def(t) for t in names],
             "from": None if self.from_ is None else ref_param(self.from_),
@@ -238,6 +270,11 @@ class LearnSpec(StepSpec):
             "features": list(feats) if feats is not None else None,
             "seed": scope.seed,
         }
+        # only when given, so steps without them keep their fingerprints
+        if self.network is not None and self.network.given():
+            params["network"] = self.network.given()
+        if self.reset_std is not None:
+            params["reset_std"] = float(self.reset_std)
         return Compiled(params, feats, tuple(names))
 
 

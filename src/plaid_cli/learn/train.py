@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import signal
 import time
 from contextlib import contextmanager
@@ -57,6 +58,12 @@ class TrainConfig:
     init: Path | None = None
     settings: dict[str, Any] = field(default_factory=dict)
     features: tuple[str, ...] | None = None  # None: ("character",) or the init's
+    #: a fresh network's NetworkSpec fields (action_prior, init_std, hidden); None: defaults.
+    #: Only without ``init`` (a transfer inherits its network)
+    network: dict[str, Any] | None = None
+    #: with ``init``: set the policy's exploration std to this value (normalised units)
+    #: before training; None keeps the init's std
+    reset_std: float | None = None
     reward: RewardConfig = field(default_factory=RewardConfig)
     checkpoint_every_s: float = 60.0
     eval_episodes: int = 5
@@ -136,9 +143,22 @@ def _sigterm_as_interrupt():
 def _policy_for(cfg: TrainConfig) -> tuple[ActorCritic, list[str]]:
     """A fresh policy, or the init (--from) policy; returns it and its lineage parents."""
     if cfg.init is None:
-        spec = NetworkSpec(features=tuple(cfg.features or ("character",)))
+        if cfg.reset_std is not None:
+            raise ConfigError("reset_std resets a transferred policy's std (it needs --from); "
+                              "a fresh network takes its std from network init_std")
+        try:
+            spec = NetworkSpec(features=tuple(cfg.features or ("character",)),
+                               **(cfg.network or {}))
+        except ValueError as e:
+            raise ConfigError(f"bad network options {cfg.network}: {e}") from None
         return ActorCritic(spec), []
+    if cfg.network:
+        raise ConfigError(f"--from {cfg.init} inherits its network; network options "
+                          f"{cfg.network} apply to a fresh network only")
     policy, manifest = artifact.load_policy(cfg.init)
+    if cfg.reset_std is not None:
+        with torch.no_grad():
+            policy.log_std.fill_(math.log(float(cfg.reset_std)))
     if cfg.features is not None and tuple(cfg.features) != policy.spec.features:
         raise ConfigError(
             f"--from {cfg.init} reads features {list(policy.spec.features)}, but "

@@ -117,6 +117,8 @@ def _train(job: StepJob, on_update: OnUpdate) -> dict[str, Any]:
         settings=dict(p.get("settings") or {}),
         features=tuple(p["features"]) if learn and not p.get("from") and p.get("features")
         else None,
+        network=dict(p["network"]) if learn and p.get("network") else None,
+        reset_std=float(p["reset_std"]) if learn and p.get("reset_std") is not None else None,
         reward=make_reward_config(p.get("reward", "paper")),
         checkpoint_every_s=job.checkpoint_every_s, command=job.command, lineage=_lineage(job),
         eval_episodes=job.eval_episodes, eval_seconds=job.eval_seconds,

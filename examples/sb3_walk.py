@@ -47,6 +47,7 @@ try:
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
 except ImportError:
     sys.exit(
         "examples/sb3_walk.py needs Stable-Baselines3, which is not installed; install it "
@@ -76,13 +77,17 @@ class ResidualSB3Policy:
     action (clipped to the action space, as SB3 does when it steps an env) and applies
     the residual env's own arithmetic (``sim.actions.residual_targets``)."""
 
-    def __init__(self, model, features=FEATURES, residual_scale: float = 1.0):
+    def __init__(self, model, features=FEATURES, residual_scale: float = 1.0, normalizer=None):
         self.model = model
         self.index = obs_mod.select_index(features)
         self.residual_scale = residual_scale
+        self.normalizer = normalizer  # a VecNormalize whose statistics the model sees
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        a, _ = self.model.predict(obs[:, self.index], deterministic=True)
+        x = obs[:, self.index]
+        if self.normalizer is not None:
+            x = self.normalizer.normalize_obs(x)
+        a, _ = self.model.predict(x, deterministic=True)
         return actions.residual_targets(obs, a, self.residual_scale)
 
 
@@ -140,6 +145,17 @@ class WalkCheck(BaseCallback):
         return self.success is None and self.train_s() < self.budget
 
 
+def ppo_setting(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` for one of SB3 PPO's keyword arguments; VALUE is read as YAML."""
+    import yaml
+
+    key, sep, value = text.partition("=")
+    if not sep or key not in PPO_SETTINGS:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected KEY=VALUE with KEY one of {', '.join(PPO_SETTINGS)}")
+    return key, yaml.safe_load(value)
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=600.0,
@@ -154,6 +170,12 @@ def main(argv: list[str] | None = None) -> dict:
                     help="SB3 rollout steps per env (default: SB3's own, 2048); smoke runs only")
     ap.add_argument("--max-samples", type=int, default=10**12,
                     help="stop after this many samples too (SB3 total_timesteps)")
+    ap.add_argument("--normalize", action="store_true",
+                    help="wrap the envs in SB3's VecNormalize (observations only), as RL Zoo "
+                    "does for MuJoCo envs; the evaluation reads the same statistics")
+    ap.add_argument("--ppo", type=ppo_setting, action="append", default=[], metavar="KEY=VALUE",
+                    help="change one of SB3 PPO's settings (repeatable; a measurement of "
+                    "SB3's defaults leaves them alone): e.g. --ppo gamma=0.95")
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--eval-seconds", type=float, default=20.0)
     args = ap.parse_args(argv)
@@ -171,10 +193,14 @@ def main(argv: list[str] | None = None) -> dict:
     torch.manual_seed(args.seed)
     venv = make_vec_env(get_task(TASK).env_id, n_envs=args.n_envs, seed=args.seed,
                         env_kwargs=env_kwargs)
+    if args.normalize:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False)
     ppo_kw = {} if args.n_steps is None else {"n_steps": args.n_steps}
+    ppo_kw.update(args.ppo)
     model = PPO("MlpPolicy", venv, policy_kwargs={"net_arch": NET_ARCH}, seed=args.seed,
                 verbose=0, **ppo_kw)
-    walker = ResidualSB3Policy(model, FEATURES, args.residual_scale)
+    walker = ResidualSB3Policy(model, FEATURES, args.residual_scale,
+                               venv if args.normalize else None)
     eval_kw = {"episodes": args.eval_episodes, "seconds": args.eval_seconds}
     cb = WalkCheck(walker, args.budget, args.eval_every, eval_kw)
     try:
@@ -193,7 +219,8 @@ def main(argv: list[str] | None = None) -> dict:
                     "mujoco": mujoco.__version__,
                     "stable_baselines3": stable_baselines3.__version__},
         "task": TASK,
-        "env": {"id": get_task(TASK).env_id, **env_kwargs, "features": list(FEATURES)},
+        "env": {"id": get_task(TASK).env_id, **env_kwargs, "features": list(FEATURES),
+                "vec_normalize": "observations" if args.normalize else None},
         "sb3": {"algo": "PPO", "policy": "MlpPolicy", "n_envs": args.n_envs,
                 "net_arch": NET_ARCH, "device": str(model.device),
                 **{k: _plain(getattr(model, k)) for k in PPO_SETTINGS},

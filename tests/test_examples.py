@@ -71,3 +71,44 @@ def test_bad_arguments_are_refused_in_one_line(capsys):
         ex.main(["--residual-scale", "0"])
     assert e.value.code == 2
     assert "--residual-scale must be positive" in capsys.readouterr().err
+
+
+def test_ppo_settings_change_only_what_is_named_and_are_recorded(capsys):
+    ex = load_example()
+    out = ex.main(["--n-envs", "1", "--n-steps", "64", "--max-samples", "64",
+                   "--eval-episodes", "1", "--eval-seconds", "1", "--ppo", "gamma=0.95",
+                   "--ppo", "ent_coef=0.01"])
+    capsys.readouterr()
+    sb3 = out["sb3"]
+    assert sb3["gamma"] == 0.95 and sb3["ent_coef"] == 0.01
+    assert sb3["gae_lambda"] == 0.95 and sb3["n_epochs"] == 10  # the rest stay SB3's
+    assert out["env"]["vec_normalize"] is None
+
+
+def test_unknown_ppo_setting_is_refused(capsys):
+    ex = load_example()
+    with pytest.raises(SystemExit) as e:
+        ex.main(["--ppo", "gama=0.95"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "'gama=0.95'" in err and "gamma" in err
+
+
+def test_normalized_observations_reach_the_evaluated_policy_too():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    ex = load_example()
+    venv = VecNormalize(make_vec_env("plaid/Biped2D-Flat-v0", n_envs=1, seed=0, env_kwargs={
+        "features": ("character",), "action_mode": "residual"}), norm_reward=False)
+    model = PPO("MlpPolicy", venv, n_steps=64, seed=0).learn(64)
+    walker = ex.ResidualSB3Policy(model, ("character",), normalizer=venv)
+    env = gym.make("plaid/Biped2D-Flat-v0", features=("character",), action_mode="residual")
+    obs, _ = env.reset(seed=3)
+    full = env.unwrapped.full_obs[None]
+    expect, _ = model.predict(venv.normalize_obs(obs[None]), deterministic=True)
+    raw, _ = model.predict(obs[None], deterministic=True)
+    assert not np.allclose(expect, raw)  # the statistics matter after 64 samples
+    from plaid_cli.sim import actions
+    assert np.array_equal(walker.act(full), actions.residual_targets(full, expect))

@@ -36,6 +36,11 @@ Needs Stable-Baselines3 (``pip install -e '.[bench]'``). Usage:
 
     python benchmarks/trainer_vs_peer.py [--seconds 60] [--warmup 10] [--updates K]
         [--num-envs 32] [--vec-envs dummy subproc] [--sb3-threads 2] [--seed 0]
+
+Also in the JSON: ``physics_bound_steps_per_s``, the raw physics of the same model and env
+count (``sim_throughput.py``'s bound: ``mujoco.batch`` alone, states restored at plaid's
+mean episode length), timed right after plaid's window, and ``ratio_plaid_over_physics``
+= plaid samples/s / that bound.
 """
 
 from __future__ import annotations
@@ -61,6 +66,7 @@ from plaid_cli.policy.networks import ActorCritic, NetworkSpec  # noqa: E402
 from plaid_cli.sim import biped  # noqa: E402
 from plaid_cli.sim.tasks import env_id  # noqa: E402
 from plaid_cli.sim.vec import VecBiped  # noqa: E402
+from sim_throughput import physics_bound  # noqa: E402  (benchmarks/sim_throughput.py)
 
 TASK = "flat"
 FEATURES = ("character",)
@@ -287,6 +293,14 @@ def main() -> int:
         return Window(args.warmup, args.seconds, args.updates)
 
     out["plaid"] = run_plaid(settings, window(), args.seed)
+    # the physics bound on the same model and env count, restored at plaid's mean episode
+    # length (sim_throughput.py's (a)), right after plaid's window
+    torch.set_num_threads(1)
+    ep_len = out["plaid"]["mean_episode_length"] or float(VecBiped(1, "flat").max_steps)
+    bound = physics_bound(settings.num_envs, "flat", min(args.seconds, 10.0), ep_len)
+    out["physics_bound_steps_per_s"] = round(bound["steps_per_s"], 1)
+    out["ratio_plaid_over_physics"] = round(
+        out["plaid"]["samples_per_s"] / bound["steps_per_s"], 3)
     sb3 = {}
     for kind in args.vec_envs:
         try:

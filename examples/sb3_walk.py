@@ -1,11 +1,15 @@
 """Stable-Baselines3 PPO learns to walk on plaid's residual-action env; plaid judges it.
 
 An outside learner, used as its own users use it: SB3's ``PPO("MlpPolicy", ...)`` with
-all its default hyperparameters except the env count (``--n-envs``) and the network size
-(``net_arch=[512, 256]``, the paper's), on ``plaid/Biped2D-Flat-v0`` with
-``action_mode="residual"`` (the action is an offset from the reference clip's pose at the
-current phase, in joint half ranges; ``--residual-scale`` half ranges per unit) and blind
-features (``character``). Nothing of plaid's own learners is used.
+its default hyperparameters except the env count (``--n-envs``, default 1), the network
+size (``net_arch=[512, 256]``, the paper's) and one more, the discount: ``--gamma``
+defaults to the task's, the paper's γ = 0.95 (plaid's learners use it too), where SB3's
+own default is 0.99. With γ = 0.99 SB3 learns to stand still instead of walking (the
+biped survives, it does not walk; README, "Benchmarks"); ``--gamma 0.99`` shows it. The
+env is ``plaid/Biped2D-Flat-v0`` with ``action_mode="residual"`` (the action is an offset
+from the reference clip's pose at the current phase, ``--residual-scale`` joint half
+ranges per unit, default 0.5) and blind features (``character``). Nothing of plaid's own
+learners is used.
 
 Every ``--eval-every`` seconds of training the current SB3 policy is evaluated by plaid's
 own evaluator, ``plaid_cli.evaluate.evaluate(policy, "flat", episodes=10, seconds=20)``
@@ -20,8 +24,8 @@ progress line per evaluation goes to stderr.
 
 Usage (``pip install -e ".[sb3]"`` first):
 
-    python examples/sb3_walk.py [--budget 600] [--eval-every 30] [--n-envs 8] [--seed 0]
-        [--residual-scale 1.0]
+    python examples/sb3_walk.py [--budget 600] [--eval-every 30] [--n-envs 1] [--seed 0]
+        [--residual-scale 0.5] [--gamma 0.95] [--ppo KEY=VALUE ...] [--normalize]
 
 ``--n-steps``, ``--max-samples``, ``--eval-episodes`` and ``--eval-seconds`` exist for a
 quick smoke run; a measurement leaves them at their defaults (SB3's ``n_steps``, and the
@@ -162,10 +166,14 @@ def main(argv: list[str] | None = None) -> dict:
                     help="training seconds (evaluations excluded); default 600")
     ap.add_argument("--eval-every", type=float, default=30.0,
                     help="training seconds between evaluations; default 30")
-    ap.add_argument("--n-envs", type=int, default=8, help="SB3 envs (DummyVecEnv); default 8")
+    ap.add_argument("--n-envs", type=int, default=1, help="SB3 envs (DummyVecEnv); default 1")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--residual-scale", type=float, default=1.0,
-                    help="joint half ranges per unit of action; default 1 (plaid's own units)")
+    ap.add_argument("--residual-scale", type=float, default=0.5,
+                    help="joint half ranges per unit of action; default 0.5 (1 = plaid's own "
+                    "units)")
+    ap.add_argument("--gamma", type=float, default=0.95,
+                    help="discount; default 0.95, the task's (the paper's, plaid's); SB3's "
+                    "own default is 0.99")
     ap.add_argument("--n-steps", type=int, default=None,
                     help="SB3 rollout steps per env (default: SB3's own, 2048); smoke runs only")
     ap.add_argument("--max-samples", type=int, default=10**12,
@@ -179,6 +187,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--eval-seconds", type=float, default=20.0)
     args = ap.parse_args(argv)
+    if not 0 < args.gamma <= 1:
+        ap.error("--gamma must be in (0, 1]")
     for name in ("budget", "eval_every", "residual_scale", "eval_seconds"):
         if not getattr(args, name) > 0:
             ap.error(f"--{name.replace('_', '-')} must be positive")
@@ -195,7 +205,9 @@ def main(argv: list[str] | None = None) -> dict:
                         env_kwargs=env_kwargs)
     if args.normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False)
-    ppo_kw = {} if args.n_steps is None else {"n_steps": args.n_steps}
+    ppo_kw = {"gamma": args.gamma}
+    if args.n_steps is not None:
+        ppo_kw["n_steps"] = args.n_steps
     ppo_kw.update(args.ppo)
     model = PPO("MlpPolicy", venv, policy_kwargs={"net_arch": NET_ARCH}, seed=args.seed,
                 verbose=0, **ppo_kw)

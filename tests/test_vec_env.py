@@ -174,3 +174,24 @@ def test_bad_input_gets_clear_errors():
         env.step(bad)
     with pytest.raises(SimulationError, match="num_envs"):
         VecBiped(0)
+
+
+@pytest.mark.parametrize("task", ["flat", "gaps"])
+def test_every_reset_leaves_the_new_terrain_in_the_model(task, monkeypatch):
+    from plaid_cli.sim import terrain as terrain_mod
+
+    applied = []
+    apply = terrain_mod.Terrain.apply
+    monkeypatch.setattr(terrain_mod.Terrain, "apply",
+                        lambda self, model: (applied.append(self), apply(self, model)))
+    env = VecBiped(2, task, seed=3)
+    model = env.models[0]
+    hid = model.hfield("terrain").id
+    adr = int(model.hfield_adr[hid])
+    for _ in range(4):
+        env._reset(np.array([0]))
+        data, geom_z = env.terrains[0].hfield()
+        assert np.array_equal(model.hfield_data[adr:adr + data.size], data)
+        assert model.geom_pos[model.geom("terrain").id, 2] == geom_z
+    # flat ground is written once; random gaps at every reset
+    assert len(applied) == (2 if task == "flat" else 2 + 4)

@@ -8,6 +8,7 @@ from typing import Callable
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from plaid_cli.evaluate import evaluate  # noqa: E402
@@ -94,3 +95,72 @@ def train_until(
         "evaluations": evaluations,
         "curve": subsample(curve),
     }
+
+
+class PhysicsRecorder:
+    """Records the physics a ``VecBiped`` did, so that :func:`replay` can time that same
+    physics alone: the PD targets in force at each control step and the states that
+    episodes restarted from. ``start()`` snapshots the state and begins recording;
+    ``stop()`` ends it. Meant for flat ground (every env's terrain is the same, so a
+    replay on a fresh env of the task meets the same ground)."""
+
+    def __init__(self, env: VecBiped):
+        self.env = env
+        b = env.batch
+        self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self.recording = False
+        self.initial: tuple | None = None
+        self.ctrls: list = []
+        self.resets: dict[int, tuple] = {}  # step index -> (ids, qpos rows, qvel rows)
+        physics, reset = env._physics, env._reset
+
+        def recorded_physics():
+            if self.recording:
+                self.ctrls.append(self._ctrl.copy())
+            return physics()
+
+        def recorded_reset(ids):
+            reset(ids)
+            if self.recording and self.ctrls:  # restarts after step len(ctrls) - 1
+                ids = np.asarray(ids)
+                self.resets[len(self.ctrls) - 1] = (
+                    ids.copy(), self._qpos[ids].copy(), self._qvel[ids].copy())
+
+        env._physics, env._reset = recorded_physics, recorded_reset
+
+    def start(self) -> None:
+        self.initial = (self._qpos.copy(), self._qvel.copy())
+        self.ctrls, self.resets, self.recording = [], {}, True
+
+    def stop(self) -> None:
+        self.recording = False
+
+
+def replay(rec: PhysicsRecorder, task: str = "flat") -> dict:
+    """Redo ``rec``'s physics with ``mujoco.batch`` alone on a fresh env of the same size:
+    the recorded targets each step, the recorded restart states after each step that had
+    them (assigned, no forward: the next step computes it). Control steps/s of all envs."""
+    import mujoco
+
+    from plaid_cli.sim import biped
+
+    if rec.initial is None or not rec.ctrls:
+        raise ValueError("nothing was recorded")
+    env = VecBiped(rec.env.num_envs, task, seed=0)
+    b = env.batch
+    qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+    qpos[:], qvel[:] = rec.initial
+    vel = int(mujoco.mjtStage.mjSTAGE_VEL)
+    t0 = time.perf_counter()
+    for k, c in enumerate(rec.ctrls):
+        ctrl[:] = c
+        try:
+            b.step(nstep=biped.SUBSTEPS, stage=vel)
+        except mujoco.batch.SimulationError:
+            pass  # as in VecBiped: those envs are restarted below
+        r = rec.resets.get(k)
+        if r is not None:
+            qpos[r[0]], qvel[r[0]] = r[1], r[2]
+    dt = time.perf_counter() - t0
+    env.close()
+    return {"steps_per_s": len(rec.ctrls) * env.num_envs / dt, "steps": len(rec.ctrls)}

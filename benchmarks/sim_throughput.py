@@ -5,10 +5,15 @@
     length so that both see the same mix of standing and falling states;
 (b) the training pipeline: ``VecBiped.step`` (observations, reward terms, termination,
     auto-resets with new terrains) plus one batched forward of a 512x256 MLP policy;
+(a2) the same physics as (b), replayed: ``mujoco.batch`` alone redoes the PD targets
+    (b) applied at every step and restarts its episodes from the states (b) restarted
+    them from (``common.PhysicsRecorder`` / ``replay``; flat ground only), so (a2) and
+    (b) simulate the same states; (a)'s constant targets give other states (standing
+    or lying), which cost differently;
 (c) the Gymnasium env stepped one at a time (``gym.make``), random actions.
 
 Control steps/s for each (one control step = 1/30 s of simulated time = 20 physics
-steps) and the ratio (b)/(a). Usage:
+steps) and the ratios (b)/(a) and (b)/(a2). Usage:
 
     python benchmarks/sim_throughput.py [--task flat] [--envs 8 16 32] [--seconds 5]
 """
@@ -32,6 +37,7 @@ import plaid_cli.sim  # noqa: E402,F401  (registers the env ids)
 from plaid_cli.sim import biped  # noqa: E402
 from plaid_cli.sim.tasks import env_id  # noqa: E402
 from plaid_cli.sim.vec import VecBiped  # noqa: E402
+from common import PhysicsRecorder, replay  # noqa: E402  (benchmarks/common.py)
 
 
 def mlp(n_in: int, n_out: int) -> torch.nn.Module:
@@ -44,12 +50,14 @@ def mlp(n_in: int, n_out: int) -> torch.nn.Module:
 
 def pipeline(n: int, task: str, seconds: float) -> dict:
     env = VecBiped(n, task, seed=0)
+    rec = PhysicsRecorder(env)
     policy = mlp(env.obs_dim, env.act_dim)
     mid = (env.action_low + env.action_high) / 2
     half = (env.action_high - env.action_low) / 2
     rng = np.random.default_rng(0)
     obs = env.reset_all()
     steps = episodes = ep_len = 0
+    rec.start()
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         with torch.no_grad():
@@ -62,7 +70,9 @@ def pipeline(n: int, task: str, seconds: float) -> dict:
             episodes += 1
             ep_len += e["length"]
     dt = time.perf_counter() - t0
-    return {"steps_per_s": steps * n / dt, "mean_episode_length": ep_len / max(episodes, 1)}
+    rec.stop()
+    return {"steps_per_s": steps * n / dt, "mean_episode_length": ep_len / max(episodes, 1),
+            "recording": rec}
 
 
 def physics_bound(n: int, task: str, seconds: float, episode_len: float) -> dict:
@@ -117,6 +127,7 @@ def main() -> None:
     for n in args.envs:
         pipe = pipeline(n, args.task, args.seconds)
         phys = physics_bound(n, args.task, args.seconds, pipe["mean_episode_length"])
+        same = replay(pipe["recording"], args.task) if args.task == "flat" else None
         out["results"].append(
             {
                 "envs": n,
@@ -124,6 +135,9 @@ def main() -> None:
                 "b_pipeline_steps_per_s": round(pipe["steps_per_s"], 1),
                 "ratio_b_over_a": round(pipe["steps_per_s"] / phys["steps_per_s"], 3),
                 "mean_episode_length": round(pipe["mean_episode_length"], 1),
+                "a2_replay_steps_per_s": round(same["steps_per_s"], 1) if same else None,
+                "ratio_b_over_a2": (round(pipe["steps_per_s"] / same["steps_per_s"], 3)
+                                    if same else None),
             }
         )
     out["c_gym_single_steps_per_s"] = round(single_gym(args.task, args.seconds)["steps_per_s"], 1)

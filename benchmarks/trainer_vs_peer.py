@@ -37,10 +37,10 @@ Needs Stable-Baselines3 (``pip install -e '.[bench]'``). Usage:
     python benchmarks/trainer_vs_peer.py [--seconds 60] [--warmup 10] [--updates K]
         [--num-envs 32] [--vec-envs dummy subproc] [--sb3-threads 2] [--seed 0]
 
-Also in the JSON: ``physics_bound_steps_per_s``, the raw physics of the same model and env
-count (``sim_throughput.py``'s bound: ``mujoco.batch`` alone, states restored at plaid's
-mean episode length), timed right after plaid's window, and ``ratio_plaid_over_physics``
-= plaid samples/s / that bound.
+Also in the JSON: ``physics_bound_steps_per_s``, the physics of plaid's timed window
+replayed right after it by ``mujoco.batch`` alone (the same PD targets every step and the
+same restart states: ``common.PhysicsRecorder`` / ``replay``), and
+``ratio_plaid_over_physics`` = plaid samples/s / that figure.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ from plaid_cli.policy.networks import ActorCritic, NetworkSpec  # noqa: E402
 from plaid_cli.sim import biped  # noqa: E402
 from plaid_cli.sim.tasks import env_id  # noqa: E402
 from plaid_cli.sim.vec import VecBiped  # noqa: E402
-from sim_throughput import physics_bound  # noqa: E402  (benchmarks/sim_throughput.py)
+from common import PhysicsRecorder, replay  # noqa: E402  (benchmarks/common.py)
 
 TASK = "flat"
 FEATURES = ("character",)
@@ -137,12 +137,15 @@ def run_plaid(settings: PPOSettings, window: Window, seed: int) -> dict:
     env = VecBiped(settings.num_envs, TASK, seed=seed)
     policy = ActorCritic(NetworkSpec(features=FEATURES, hidden=tuple(HIDDEN)))
     learner = PPO(policy, env, settings, seed=seed)
+    rec = PhysicsRecorder(env)
     window.t_start = time.perf_counter()
     window.mark(learner.samples)
     collect = []
     try:
         while True:
             measuring = window.measuring
+            if measuring and not rec.recording:
+                rec.start()
             m = learner.iterate()
             if measuring:
                 n = int(m.get("charts/episodes", 0))
@@ -151,8 +154,10 @@ def run_plaid(settings: PPOSettings, window: Window, seed: int) -> dict:
             if window.mark(learner.samples):
                 break
     finally:
+        rec.stop()
         env.close()
     out = window.result()
+    out["recording"] = rec
     out["collect_fraction"] = round(float(np.mean(collect)), 3) if collect else None
     out["torch_threads"] = {"rollout": 1, "update": settings.update_threads}
     return out
@@ -293,11 +298,9 @@ def main() -> int:
         return Window(args.warmup, args.seconds, args.updates)
 
     out["plaid"] = run_plaid(settings, window(), args.seed)
-    # the physics bound on the same model and env count, restored at plaid's mean episode
-    # length (sim_throughput.py's (a)), right after plaid's window
+    # the physics of plaid's timed window, replayed by mujoco.batch alone right after it
     torch.set_num_threads(1)
-    ep_len = out["plaid"]["mean_episode_length"] or float(VecBiped(1, "flat").max_steps)
-    bound = physics_bound(settings.num_envs, "flat", min(args.seconds, 10.0), ep_len)
+    bound = replay(out["plaid"].pop("recording"))
     out["physics_bound_steps_per_s"] = round(bound["steps_per_s"], 1)
     out["ratio_plaid_over_physics"] = round(
         out["plaid"]["samples_per_s"] / bound["steps_per_s"], 3)

@@ -1,15 +1,13 @@
 """Stable-Baselines3 PPO learns to walk on plaid's residual-action env; plaid judges it.
 
 An outside learner, used as its own users use it: SB3's ``PPO("MlpPolicy", ...)`` with
-its default hyperparameters except the env count (``--n-envs``, default 1), the network
-size (``net_arch=[512, 256]``, the paper's) and one more, the discount: ``--gamma``
-defaults to the task's, the paper's γ = 0.95 (plaid's learners use it too), where SB3's
-own default is 0.99. With γ = 0.99 SB3 learns to stand still instead of walking (the
-biped survives, it does not walk; README, "Benchmarks"); ``--gamma 0.99`` shows it. The
-env is ``plaid/Biped2D-Flat-v0`` with ``action_mode="residual"`` (the action is an offset
-from the reference clip's pose at the current phase, ``--residual-scale`` joint half
-ranges per unit, default 0.5) and blind features (``character``). Nothing of plaid's own
-learners is used.
+all its default hyperparameters except the env count (``--n-envs``, default 1) and the
+network size (``net_arch=[512, 256]``, the paper's), on ``plaid/Biped2D-Flat-v0`` with
+``action_mode="residual"`` (the action is an offset from the reference clip's pose at the
+current phase, ``--residual-scale`` joint half ranges per unit, default 0.5) and blind
+features (``character``). Nothing of plaid's own learners is used. ``--gamma 0.95`` (the
+task's discount, the paper's and plaid's, where SB3's default is 0.99) walked in a
+quarter to a half of the samples (README); ``--ppo KEY=VALUE`` changes any other PPO setting.
 
 Every ``--eval-every`` seconds of training the current SB3 policy is evaluated by plaid's
 own evaluator, ``plaid_cli.evaluate.evaluate(policy, "flat", episodes=10, seconds=20)``
@@ -25,7 +23,7 @@ progress line per evaluation goes to stderr.
 Usage (``pip install -e ".[sb3]"`` first):
 
     python examples/sb3_walk.py [--budget 600] [--eval-every 30] [--n-envs 1] [--seed 0]
-        [--residual-scale 0.5] [--gamma 0.95] [--ppo KEY=VALUE ...] [--normalize]
+        [--residual-scale 0.5] [--gamma G] [--ppo KEY=VALUE ...] [--normalize]
 
 ``--n-steps``, ``--max-samples``, ``--eval-episodes`` and ``--eval-seconds`` exist for a
 quick smoke run; a measurement leaves them at their defaults (SB3's ``n_steps``, and the
@@ -171,9 +169,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--residual-scale", type=float, default=0.5,
                     help="joint half ranges per unit of action; default 0.5 (1 = plaid's own "
                     "units)")
-    ap.add_argument("--gamma", type=float, default=0.95,
-                    help="discount; default 0.95, the task's (the paper's, plaid's); SB3's "
-                    "own default is 0.99")
+    ap.add_argument("--gamma", type=float, default=None,
+                    help="discount (default: SB3's, 0.99); 0.95 is the task's (the paper's, "
+                    "plaid's) and walks sooner")
     ap.add_argument("--n-steps", type=int, default=None,
                     help="SB3 rollout steps per env (default: SB3's own, 2048); smoke runs only")
     ap.add_argument("--max-samples", type=int, default=10**12,
@@ -187,7 +185,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--eval-seconds", type=float, default=20.0)
     args = ap.parse_args(argv)
-    if not 0 < args.gamma <= 1:
+    if args.gamma is not None and not 0 < args.gamma <= 1:
         ap.error("--gamma must be in (0, 1]")
     for name in ("budget", "eval_every", "residual_scale", "eval_seconds"):
         if not getattr(args, name) > 0:
@@ -205,7 +203,7 @@ def main(argv: list[str] | None = None) -> dict:
                         env_kwargs=env_kwargs)
     if args.normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False)
-    ppo_kw = {"gamma": args.gamma}
+    ppo_kw = {} if args.gamma is None else {"gamma": args.gamma}
     if args.n_steps is not None:
         ppo_kw["n_steps"] = args.n_steps
     ppo_kw.update(args.ppo)

@@ -38,7 +38,7 @@ def test_sb3_walk_runs_briefly_and_prints_its_figures(capsys):
     sb3 = out["sb3"]
     assert sb3["net_arch"] == [512, 256] and sb3["n_envs"] == 2 and sb3["n_steps"] == 64
     assert sb3["batch_size"] == 64 and sb3["learning_rate"] == 3e-4  # SB3's defaults
-    assert sb3["gamma"] == 0.95 and out["env"]["residual_scale"] == 0.5  # the example's
+    assert sb3["gamma"] == 0.99 and out["env"]["residual_scale"] == 0.5  # SB3's; the example's
     evals = out["evaluations"]
     # the untrained policy first, then one per policy update, the last at the end
     assert [e["samples"] for e in evals] == [0, 128, 256]
@@ -77,11 +77,11 @@ def test_bad_arguments_are_refused_in_one_line(capsys):
 def test_ppo_settings_change_only_what_is_named_and_are_recorded(capsys):
     ex = load_example()
     out = ex.main(["--n-envs", "1", "--n-steps", "64", "--max-samples", "64",
-                   "--eval-episodes", "1", "--eval-seconds", "1", "--gamma", "0.99",
+                   "--eval-episodes", "1", "--eval-seconds", "1", "--gamma", "0.95",
                    "--ppo", "ent_coef=0.01"])
     capsys.readouterr()
     sb3 = out["sb3"]
-    assert sb3["gamma"] == 0.99 and sb3["ent_coef"] == 0.01
+    assert sb3["gamma"] == 0.95 and sb3["ent_coef"] == 0.01
     assert sb3["gae_lambda"] == 0.95 and sb3["n_epochs"] == 10  # the rest stay SB3's
     assert out["env"]["vec_normalize"] is None
 

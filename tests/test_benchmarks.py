@@ -1,0 +1,68 @@
+"""benchmarks/common.py's physics recorder: a replay by mujoco.batch alone redoes the
+physics a VecBiped did (the same targets, the same restarts), so the benchmarks' "physics
+bound" simulates the states the pipeline simulated."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from common import PhysicsRecorder, replay  # noqa: E402
+
+from plaid_cli.sim.vec import VecBiped  # noqa: E402
+
+
+def drive(env: VecBiped, steps: int, seed: int = 0) -> int:
+    rng = np.random.default_rng(seed)
+    mid = (env.action_low + env.action_high) / 2
+    half = (env.action_high - env.action_low) / 2
+    episodes = 0
+    for _ in range(steps):
+        r = env.step(mid + half * np.tanh(0.3 * rng.standard_normal((env.num_envs, env.act_dim))))
+        episodes += len(r.episodes)
+    return episodes
+
+
+def test_replay_follows_the_recorded_trajectory_through_its_restarts(monkeypatch):
+    env = VecBiped(4, "flat", seed=0)
+    rec = PhysicsRecorder(env)
+    drive(env, 5)  # not recorded
+    rec.start()
+    episodes = drive(env, 80)
+    rec.stop()
+    drive(env, 5)  # not recorded either
+    assert len(rec.ctrls) == 80 and episodes > 0 and rec.resets
+    assert sum(len(r[0]) for r in rec.resets.values()) == episodes
+    end = env.batch.bind("qpos").copy()
+
+    seen = {}
+    close = VecBiped.close
+
+    def keep(self):
+        seen["qpos"] = self.batch.bind("qpos").copy()
+        close(self)
+
+    monkeypatch.setattr(VecBiped, "close", keep)
+    out = replay(rec)
+    assert out["steps"] == 80 and out["steps_per_s"] > 0
+    # the replayed biped ends where the recorded one was 5 steps before its end: near it
+    # (not bit-equal: the replay does not clear the solver's warm start at a restart)
+    env2 = VecBiped(4, "flat", seed=0)
+    rec2 = PhysicsRecorder(env2)
+    drive(env2, 5)
+    rec2.start()
+    drive(env2, 80)
+    at_end_of_recording = env2.batch.bind("qpos").copy()
+    assert np.abs(seen["qpos"] - at_end_of_recording).max() < 0.1
+    assert not np.allclose(seen["qpos"], end)  # and the check above is not vacuous
+
+
+def test_replay_refuses_an_empty_recording():
+    rec = PhysicsRecorder(VecBiped(2, "flat", seed=0))
+    with pytest.raises(ValueError, match="nothing was recorded"):
+        replay(rec)

@@ -299,7 +299,6 @@ def main() -> int:
 
     out["plaid"] = run_plaid(settings, window(), args.seed)
     # the physics of plaid's timed window, replayed by mujoco.batch alone right after it
-    torch.set_num_threads(1)
     bound = replay(out["plaid"].pop("recording"))
     out["physics_bound_steps_per_s"] = round(bound["steps_per_s"], 1)
     out["ratio_plaid_over_physics"] = round(

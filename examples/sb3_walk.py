@@ -5,9 +5,9 @@ all its default hyperparameters except the env count (``--n-envs``, default 1) a
 network size (``net_arch=[512, 256]``, the paper's), on ``plaid/Biped2D-Flat-v0`` with
 ``action_mode="residual"`` (the action is an offset from the reference clip's pose at the
 current phase, ``--residual-scale`` joint half ranges per unit, default 0.5) and blind
-features (``character``). Nothing of plaid's own learners is used. ``--gamma 0.95`` (the
-task's discount, the paper's and plaid's, where SB3's default is 0.99) walked in a
-quarter to a half of the samples (README); ``--ppo KEY=VALUE`` changes any other PPO setting.
+features (``character``). Nothing of plaid's own learners is used. ``--ppo KEY=VALUE`` changes one
+of SB3's PPO settings: ``--ppo gamma=0.95`` (the task's discount, the paper's and plaid's,
+where SB3's default is 0.99) walked in a quarter to a half of the samples (README).
 
 Every ``--eval-every`` seconds of training the current SB3 policy is evaluated by plaid's
 own evaluator, ``plaid_cli.evaluate.evaluate(policy, "flat", episodes=10, seconds=20)``
@@ -23,7 +23,7 @@ progress line per evaluation goes to stderr.
 Usage (``pip install -e ".[sb3]"`` first):
 
     python examples/sb3_walk.py [--budget 600] [--eval-every 30] [--n-envs 1] [--seed 0]
-        [--residual-scale 0.5] [--gamma G] [--ppo KEY=VALUE ...] [--normalize]
+        [--residual-scale 0.5] [--ppo KEY=VALUE ...] [--normalize]
 
 ``--n-steps``, ``--max-samples``, ``--eval-episodes`` and ``--eval-seconds`` exist for a
 quick smoke run; a measurement leaves them at their defaults (SB3's ``n_steps``, and the
@@ -169,9 +169,6 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--residual-scale", type=float, default=0.5,
                     help="joint half ranges per unit of action; default 0.5 (1 = plaid's own "
                     "units)")
-    ap.add_argument("--gamma", type=float, default=None,
-                    help="discount (default: SB3's, 0.99); 0.95 is the task's (the paper's, "
-                    "plaid's) and walks sooner")
     ap.add_argument("--n-steps", type=int, default=None,
                     help="SB3 rollout steps per env (default: SB3's own, 2048); smoke runs only")
     ap.add_argument("--max-samples", type=int, default=10**12,
@@ -181,12 +178,10 @@ def main(argv: list[str] | None = None) -> dict:
                     "does for MuJoCo envs; the evaluation reads the same statistics")
     ap.add_argument("--ppo", type=ppo_setting, action="append", default=[], metavar="KEY=VALUE",
                     help="change one of SB3 PPO's settings (repeatable; a measurement of "
-                    "SB3's defaults leaves them alone): e.g. --ppo gamma=0.95")
+                    "SB3's defaults leaves them alone): e.g. --ppo gamma=0.95, the task's discount")
     ap.add_argument("--eval-episodes", type=int, default=10)
     ap.add_argument("--eval-seconds", type=float, default=20.0)
     args = ap.parse_args(argv)
-    if args.gamma is not None and not 0 < args.gamma <= 1:
-        ap.error("--gamma must be in (0, 1]")
     for name in ("budget", "eval_every", "residual_scale", "eval_seconds"):
         if not getattr(args, name) > 0:
             ap.error(f"--{name.replace('_', '-')} must be positive")
@@ -203,9 +198,7 @@ def main(argv: list[str] | None = None) -> dict:
                         env_kwargs=env_kwargs)
     if args.normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False)
-    ppo_kw = {} if args.gamma is None else {"gamma": args.gamma}
-    if args.n_steps is not None:
-        ppo_kw["n_steps"] = args.n_steps
+    ppo_kw = {} if args.n_steps is None else {"n_steps": args.n_steps}
     ppo_kw.update(args.ppo)
     model = PPO("MlpPolicy", venv, policy_kwargs={"net_arch": NET_ARCH}, seed=args.seed,
                 verbose=0, **ppo_kw)

@@ -52,10 +52,8 @@ def test_replay_follows_the_recorded_trajectory_through_its_restarts(monkeypatch
     assert out["steps"] == 80 and out["steps_per_s"] > 0
     # the replayed biped ends where the recorded one was 5 steps before its end: near it
     # (not bit-equal: the replay does not clear the solver's warm start at a restart)
-    env2 = VecBiped(4, "flat", seed=0)
-    rec2 = PhysicsRecorder(env2)
+    env2 = VecBiped(4, "flat", seed=0)  # the recorded run again, stopped where recording did
     drive(env2, 5)
-    rec2.start()
     drive(env2, 80)
     at_end_of_recording = env2.batch.bind("qpos").copy()
     assert np.abs(seen["qpos"] - at_end_of_recording).max() < 0.1

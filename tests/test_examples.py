@@ -77,7 +77,7 @@ def test_bad_arguments_are_refused_in_one_line(capsys):
 def test_ppo_settings_change_only_what_is_named_and_are_recorded(capsys):
     ex = load_example()
     out = ex.main(["--n-envs", "1", "--n-steps", "64", "--max-samples", "64",
-                   "--eval-episodes", "1", "--eval-seconds", "1", "--gamma", "0.95",
+                   "--eval-episodes", "1", "--eval-seconds", "1", "--ppo", "gamma=0.95",
                    "--ppo", "ent_coef=0.01"])
     capsys.readouterr()
     sb3 = out["sb3"]

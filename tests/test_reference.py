@@ -310,3 +310,23 @@ def test_character_wraps_phase(character: ReferenceCharacter) -> None:
     b = character.at(np.array([1.25, -1e-6]))
     for key in a:
         np.testing.assert_allclose(a[key], b[key], atol=1e-4)
+
+
+@pytest.mark.parametrize("keys", [None, ("joints", "root_pitch"), ("end_effector", "root_z")])
+@pytest.mark.parametrize("phase", [0.3, np.array([0.0, 0.4999, 0.77]), np.full((2, 3), 0.61)])
+def test_character_at_interpolates_each_table(character: ReferenceCharacter, keys, phase) -> None:
+    """``at`` gathers all keys in one go; each result equals that table's own linear
+    interpolation between its two grid neighbours, to the bit, with the phase's shape."""
+    got = character.at(phase, keys)
+    assert set(got) == set(keys or character.tables)
+    p = np.asarray(phase, dtype=np.float64)
+    x = np.mod(p, 1.0) * character.grid
+    i0 = np.floor(x).astype(np.int64) % character.grid
+    i1 = (i0 + 1) % character.grid
+    w = x - np.floor(x)
+    for key, value in got.items():
+        table = character.tables[key]
+        wk = w.reshape(w.shape + (1,) * (table.ndim - 1))
+        expected = (1.0 - wk) * table[i0] + wk * table[i1]
+        assert value.shape == p.shape + table.shape[1:]
+        np.testing.assert_array_equal(value, expected)

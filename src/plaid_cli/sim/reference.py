@@ -133,6 +133,7 @@ class Clip:
     loop: bool
     name: str
     _curve: _Cubic = field(init=False, repr=False)
+    _duration: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for name in ("frame_dt", "joints", "root_x", "root_z", "root_pitch"):
@@ -147,6 +148,8 @@ class Clip:
                 raise ValueError(f"clip {self.name!r}: {name} must have shape ({n},)")
         if not np.all(self.frame_dt[:-1] > 0):
             raise ValueError(f"clip {self.name!r}: frame durations must be positive")
+        # read every control step by the env: computed once (the arrays are read-only)
+        object.__setattr__(self, "_duration", float(np.sum(self.frame_dt[:-1])))
         times = np.concatenate([[0.0], np.cumsum(self.frame_dt[:-1])])
         # root x as a linear trend plus a residual: for a loop the residual is periodic,
         # so x accumulates across cycles while its velocity stays continuous at the seam.
@@ -166,7 +169,7 @@ class Clip:
     @property
     def duration(self) -> float:
         """Length of the clip (of one cycle for loops), seconds."""
-        return float(np.sum(self.frame_dt[:-1]))
+        return self._duration
 
     @property
     def advance(self) -> float:
@@ -483,6 +486,7 @@ class ReferenceCharacter:
             "root_pitch": np.asarray(s.root_pitch, dtype=np.float64),
             "root_vpitch": np.asarray(s.root_vpitch, dtype=np.float64),
         }
+        self._stack_cache: dict[tuple[str, ...], tuple[np.ndarray, list]] = {}
 
     def at(self, phase: float | np.ndarray, keys=None) -> dict[str, np.ndarray]:
         """The tables at ``phase`` (shape (N,) or scalar), linearly interpolated.
@@ -501,12 +505,27 @@ class ReferenceCharacter:
             i0 = np.minimum(np.floor(x).astype(np.int64), self.grid - 1)
             i1 = i0 + 1
             w = x - i0
+        keys = tuple(keys or self.tables)
+        stacked, cuts = self._stacked(keys)
+        wk = w[..., None]
+        # one gather for all keys: the same elementwise arithmetic as key by key
+        flat = (1.0 - wk) * stacked[i0] + wk * stacked[i1]
+        lead = p.shape
         out = {}
-        for key in keys or self.tables:
-            table = self.tables[key]
-            wk = w.reshape(w.shape + (1,) * (table.ndim - 1))
-            out[key] = (1.0 - wk) * table[i0] + wk * table[i1]
+        for key, (a, b) in zip(keys, cuts):
+            out[key] = flat[..., a:b].reshape(lead + self.tables[key].shape[1:])
         return out
+
+    def _stacked(self, keys: tuple[str, ...]) -> tuple[np.ndarray, list[tuple[int, int]]]:
+        """The tables of keys side by side as one (G, D) array, and each key's columns."""
+        hit = self._stack_cache.get(keys)
+        if hit is None:
+            cols = [self.tables[k].reshape(self.tables[k].shape[0], -1) for k in keys]
+            edges = np.cumsum([0] + [c.shape[1] for c in cols])
+            hit = (np.ascontiguousarray(np.concatenate(cols, axis=1)),
+                   list(zip(edges[:-1].tolist(), edges[1:].tolist())))
+            self._stack_cache[keys] = hit
+        return hit
 
 
 @lru_cache(maxsize=4)

@@ -233,11 +233,12 @@ class VecBiped:
         self.steps += 1
 
         body_vel = self._body_velocities()
-        obs = self.observe(body_vel=body_vel)
+        phase = self.clip.phase(self.clip_time())  # shared by the observation and reward
+        obs = self.observe(body_vel=body_vel, phase=phase)
         q, v = self._qpos, self._qvel
         unstable = failed | ~np.isfinite(q).all(1) | ~(np.abs(v) < MAX_QVEL).all(1)
         fall = (self._sensor[:, self.ids.fall_sensor] > 0).any(1) & ~unstable
-        reward, terms = self._reward(body_vel)
+        reward, terms = self._reward(body_vel, phase)
         terminated = fall | unstable
         reward = np.where(terminated, 0.0, reward)
         self.ep_return += reward
@@ -291,9 +292,12 @@ class VecBiped:
         out[..., 1] = cv[..., 5] - wy * r[..., 0]
         return out
 
-    def observe(self, rows=None, body_vel: np.ndarray | None = None) -> np.ndarray:
+    def observe(
+        self, rows=None, body_vel: np.ndarray | None = None, phase: np.ndarray | None = None
+    ) -> np.ndarray:
         """The full observation (n, OBS_DIM) of the envs in rows (default all), float32:
-        every feature group, in GROUP_ORDER (layout: ``observations.py``)."""
+        every feature group, in GROUP_ORDER (layout: ``observations.py``). ``body_vel``
+        and ``phase`` (clip phases of those rows) skip recomputing what the caller has."""
         r = slice(None) if rows is None else rows
         q = self._qpos[r]
         n = q.shape[0]
@@ -304,7 +308,9 @@ class VecBiped:
         pos[..., 0] -= root_x[:, None]
         pos[..., 1] -= pelvis_z[:, None]
         vel = self._body_velocities(r) if body_vel is None else body_vel
-        ph = 2.0 * np.pi * self.clip.phase(self.clip_time()[r])
+        if phase is None:
+            phase = self.clip.phase(self.clip_time()[r])
+        ph = 2.0 * np.pi * phase
         out = np.empty((n, obs_mod.OBS_DIM))
         under, ahead = obs_mod.terrain_features(heights, terrain_mod.X_MIN, terrain_mod.DX, root_x)
         at, sl = obs_mod.INDEX, obs_mod.SLICES
@@ -320,10 +326,12 @@ class VecBiped:
         return out.astype(np.float32)
 
     # ----------------------------------------------------------------- reward
-    def _reward(self, bvel: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _reward(
+        self, bvel: np.ndarray, phase: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         q, v, ids = self._qpos, self._qvel, self.ids
         ji, jd = ids.joint_qpos, ids.joint_dof
-        r = self.ref.at(self.clip.phase(self.clip_time()), self._ref_keys)
+        r = self.ref.at(phase, self._ref_keys)
         com_vel = self._com_weights @ bvel  # (n, 2): mass-weighted mean of body velocities
         x = rewards.RewardInputs(
             pitch=q[:, ids.root_pitch], joints=q[:, ji], pitch_vel=v[:, ids.root_vpitch],

@@ -51,6 +51,22 @@ def test_render_a_policy(trained, tmp_path, plaid):
     assert out.stat().st_size > 1000
 
 
+def test_transfer_with_reset_std(trained, tmp_path, plaid):
+    """--reset-std restarts a transferred policy's exploration at the given std (a few
+    hundred samples of training move it only a little); without --from it is refused."""
+    out = tmp_path / "reset.pt"
+    plaid("train", "--task", "incline", "--from", trained, "--reset-std", 0.5,
+          "--samples", 128, *TINY, "-o", out, "--eval-episodes", 1)
+    import torch
+    from plaid_cli.policy import artifact
+    for path, want in ((trained, 0.2), (out, 0.5)):
+        policy, _ = artifact.load_policy(path)
+        assert float(torch.exp(policy.log_std.detach()).mean()) == pytest.approx(want, rel=0.05)
+    p = plaid("train", "--task", "flat", "--reset-std", 0.5, "--samples", 128, *TINY,
+              "-o", tmp_path / "x.pt", check=False)
+    assert p.returncode == 2 and "--from" in p.stderr and not (tmp_path / "x.pt").exists()
+
+
 def test_bad_policy_files_are_clear_errors(tmp_path, plaid):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a policy at all")

@@ -174,6 +174,9 @@ def train(
     features: Annotated[
         Optional[str], typer.Option(help="Feature groups of a new policy, e.g. character,terrain.")
     ] = None,
+    reset_std: Annotated[Optional[float], typer.Option(
+        help="With --from: start from this exploration std (a fresh network's is 0.2); "
+             "the curriculum's learn.reset_std.", min=1e-4, max=10.0)] = None,
     reward: Annotated[RewardPreset, typer.Option(help="Reward preset.")] = RewardPreset.paper,
     set_: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Learner setting key=value (repeatable), e.g. --set lr=1e-4.")] = None,
@@ -193,7 +196,7 @@ def train(
         raise PlaidError("give --task or --tasks, not both")
     cfg = TrainConfig(
         out=output, tasks=task_list, algo=algo.value, samples=samples, seed=seed, init=init,
-        settings=parse_set(set_), features=tuple(_csv(features)) if features else None,
+        reset_std=reset_std, settings=parse_set(set_), features=tuple(_csv(features)) if features else None,
         reward=make_reward_config(reward.value), checkpoint_every_s=checkpoint_every,
         eval_episodes=eval_episodes, command=command_line(), tensorboard=tensorboard,
     )

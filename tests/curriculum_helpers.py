@@ -11,7 +11,7 @@ from plaid_cli.curriculum import compile_curriculum, load_curriculum
 from plaid_cli.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ["plaid", "multitasker", "parallel", "tl_only", "quickstart"]
+SHIPPED = ["plaid", "plaid_reset_std", "multitasker", "parallel", "tl_only", "quickstart"]
 
 BASE = """\
 version: 1

@@ -44,6 +44,22 @@ def test_shipped_curricula_load_compile_and_plan(name):
         seen.add(s.id)
 
 
+def test_plaid_reset_std_is_plaid_with_every_transfer_reset():
+    """The same steps as plaid.yaml; the transfers (only) carry reset_std 0.2, so the steps
+    before the first transfer keep plaid.yaml's fingerprints (a run reuses them)."""
+    a = compile_curriculum(load_curriculum(ROOT / "curricula" / "plaid.yaml"))
+    b = compile_curriculum(load_curriculum(ROOT / "curricula" / "plaid_reset_std.yaml"))
+    assert [s.id for s in a] == [s.id for s in b]
+    fa = {p.step.id: p.fingerprint for p in plan(a, MemoryStore(), root=ROOT)}
+    fb = {p.step.id: p.fingerprint for p in plan(b, MemoryStore(), root=ROOT)}
+    for sa, sb in zip(a, b):
+        transfer = sa.kind == "learn" and sa.params["from"] is not None
+        assert sb.params.get("reset_std") == (0.2 if transfer else None)
+        assert {k: v for k, v in sb.params.items() if k != "reset_std"} == sa.params
+    assert fa["learn-flat"] == fb["learn-flat"] and fa["inject-terrain"] == fb["inject-terrain"]
+    assert fa["learn-incline"] != fb["learn-incline"]
+
+
 @pytest.mark.parametrize("name", ["plaid", "multitasker", "parallel", "tl_only"])
 def test_paper_curricula_use_paper_order_and_one_budget_tier(name):
     # every method at the tier of the shipped five-skill run, so they compare

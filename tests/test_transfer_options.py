@@ -68,6 +68,23 @@ def test_reset_std_reaches_params_and_changes_only_downstream(tmp_path):
     assert c["incline"] != b["incline"]
 
 
+def test_defaults_reset_std_applies_to_every_transfer_only(tmp_path):
+    """defaults.reset_std gives each transfer the same params (and fingerprint) as its own
+    reset_std would; scratch steps keep theirs; a step's own value wins."""
+    text = BASE.replace("  budget: smoke", "  budget: smoke\n  reset_std: 0.2")
+    steps = by_id(compile_text(tmp_path, text))
+    assert steps["incline"].params["reset_std"] == 0.2
+    assert "reset_std" not in steps["flat"].params
+    own = BASE.replace(TRANSFER, TRANSFER[:-1] + ", reset_std: 0.2}")
+    assert fps(tmp_path, text) == fps(tmp_path, own)
+    assert fps(tmp_path, text)["flat"] == PINNED["flat"]
+    both = text.replace(TRANSFER, TRANSFER[:-1] + ", reset_std: 0.3}")
+    assert by_id(compile_text(tmp_path, both))["incline"].params["reset_std"] == 0.3
+    bad = BASE.replace("  budget: smoke", "  budget: smoke\n  reset_std: -1")
+    msg = error_of(tmp_path, bad)
+    assert "defaults.reset_std" in msg and f"c.yaml:{line_of(bad, 'reset_std')}" in msg, msg
+
+
 def test_network_on_a_transfer_is_an_error_at_its_line(tmp_path):
     text = BASE.replace(TRANSFER, TRANSFER[:-1] + ", network: {action_prior: none}}")
     msg = error_of(tmp_path, text)

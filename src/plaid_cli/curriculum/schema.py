@@ -73,6 +73,10 @@ class Defaults(Strict):
         default_factory=dict, description="DistillSettings for every distill step"
     )
     reward: Reward = "paper"
+    reset_std: float | None = Field(
+        None, gt=0, le=2, description="every transfer (a learn step `from` a policy) resets "
+        "the exploration std to this value before training, unless the step gives its own "
+        "`reset_std`; learn steps from scratch are not affected")
     budget: Budget = "quick"
     seeds: Annotated[list[int], Field(min_length=1), AfterValidator(unique)] = [0]
     eval: EvalSettings = Field(default_factory=EvalSettings)

@@ -273,8 +273,11 @@ class LearnSpec(StepSpec):
         # only when given, so steps without them keep their fingerprints
         if self.network is not None and self.network.given():
             params["network"] = self.network.given()
-        if self.reset_std is not None:
-            params["reset_std"] = float(self.reset_std)
+        reset_std = self.reset_std
+        if reset_std is None and self.from_ is not None:
+            reset_std = d.reset_std  # defaults.reset_std: every transfer's
+        if reset_std is not None:
+            params["reset_std"] = float(reset_std)
         return Compiled(params, feats, tuple(names))
 
 

@@ -564,6 +564,8 @@ def _fit_span(heights: np.ndarray) -> np.ndarray:
     Only extreme parameters (e.g. a 35 degree incline) get there; the paper's defaults
     never do. The course then ends in a plateau, so every generated terrain fits the hfield.
     """
+    if heights.max() - heights.min() <= MAX_SPAN:  # (the running span never exceeds it)
+        return heights
     span = np.maximum.accumulate(heights) - np.minimum.accumulate(heights)
     over = span > MAX_SPAN
     if over.any():

@@ -97,7 +97,7 @@ def test_round_trip_outputs_manifest_and_norm(tmp_path, spec):
         if key != "lineage":
             assert manifest[key] == value
     assert manifest["lineage"] == {"parents": ["ab" * 32], "step": "learn-flat", "curriculum": None,
-                                   "experts": {}, "injected": []}
+                                   "fingerprint": None, "experts": {}, "injected": []}
     assert manifest["format_version"] == FORMAT_VERSION
     assert manifest["plaid_version"] == plaid_cli.__version__
     assert manifest["kind"] == "policy"
@@ -115,7 +115,8 @@ def test_round_trip_outputs_manifest_and_norm(tmp_path, spec):
 def test_defaults_filled_and_unknown_fields_rejected(tmp_path):
     m = save_policy(tmp_path / "p.pt", ActorCritic(SMALL))
     assert m["tasks"] == [] and m["samples"] == 0 and m["evaluation"] == {}
-    assert m["lineage"] == {"parents": [], "step": None, "curriculum": None, "experts": {},
+    assert m["lineage"] == {"parents": [], "step": None, "curriculum": None,
+                            "fingerprint": None, "experts": {},
                             "injected": []}
     assert m["created"].endswith("+00:00") and m["command"]
     with pytest.raises(TypeError, match="tsaks"):
@@ -307,7 +308,7 @@ def test_format_1_files_migrate_on_load_and_keep_their_hash(tmp_path, saved):
     before = old.read_bytes()
     loaded, manifest = load_policy(old)
     assert manifest["sha256"] == written["sha256"]  # still the file's name: lineage, runs
-    assert manifest["format_version"] == FORMAT_VERSION == 2
+    assert manifest["format_version"] == FORMAT_VERSION == 3
     assert manifest["migrated_from"] == 1
     assert manifest["lineage"]["experts"] == {} and manifest["lineage"]["injected"] == []
     assert read_manifest(old) == manifest
@@ -342,8 +343,31 @@ def test_shipped_format_1_flat_policy_loads_migrated(tmp_path):
     policy, manifest = load_policy(shipped)
     assert manifest["migrated_from"] == 1 and manifest["format_version"] == FORMAT_VERSION
     assert manifest["sha256"] == json.loads(_raw(shipped)["manifest"])["sha256"]
-    assert set(manifest["lineage"]) == {"parents", "step", "curriculum", "experts", "injected"}
+    assert set(manifest["lineage"]) == {"parents", "step", "curriculum", "fingerprint",
+                                        "experts", "injected"}
+    assert manifest["lineage"]["fingerprint"] is None
     assert policy.norm.count.shape == policy.norm.mean.shape
+
+
+def test_format_2_file_migrates_to_3_keeping_its_hash(tmp_path, saved):
+    """A format-2 file (no lineage.fingerprint) loads as format 3 with fingerprint None,
+    its sha256 and its weights as written."""
+    path, _ = saved
+    raw = _raw(path)
+    manifest = json.loads(raw["manifest"])
+    del manifest["lineage"]["fingerprint"]
+    manifest["format_version"] = 2
+    raw["plaid_artifact"] = 2
+    old = tmp_path / "format2.pt"
+    _resave_consistent(raw, manifest, old)
+    stored = json.loads(_raw(old)["manifest"])
+    assert "fingerprint" not in stored["lineage"]
+    policy, m = load_policy(old)
+    assert m["migrated_from"] == 2 and m["format_version"] == FORMAT_VERSION == 3
+    assert m["lineage"]["fingerprint"] is None and m["sha256"] == stored["sha256"]
+    ref, _ = load_policy(path)
+    for k, v in ref.state_dict().items():
+        assert torch.equal(v, policy.state_dict()[k]), k
 
 
 def test_invalid_format_number(tmp_path, saved):

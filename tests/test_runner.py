@@ -57,6 +57,11 @@ def test_run_then_rerun_is_cached_and_plans_say_why(plaid, tmp_path):
     assert [r["task"] for r in res] == ["flat", "incline"]
     m = json.loads(plaid("models", "show", run / "both.pt", "--json", cwd=tmp_path).stdout)
     assert m["lineage"]["step"] == "both" and m["lineage"]["curriculum"] == "tiny"
+    # each step's artifact names the fingerprint its run record has
+    for sid in ("flat", "flat-sighted", "incline", "both"):
+        lin = json.loads(plaid("models", "show", run / f"{sid}.pt", "--json",
+                               cwd=tmp_path).stdout)["lineage"]
+        assert lin["fingerprint"] == idx[sid]["fingerprint"] and len(lin["fingerprint"]) == 64
     assert set(m["lineage"]["experts"]) == {"flat", "incline"}
     report = (tmp_path / "rep" / "report.md").read_text()
     assert "Final policy" in report and "Forgetting" in report

@@ -310,6 +310,7 @@ def _manifest_rows(manifest: Mapping[str, Any]) -> list[tuple[str, Any]]:
         ("parents", [str(p)[:12] for p in lineage.get("parents", [])]),
         ("step", lineage.get("step")),
         ("curriculum", lineage.get("curriculum")),
+        ("fingerprint", lineage.get("fingerprint")),
         ("command", manifest.get("command")),
     ]
 

@@ -68,9 +68,10 @@ _CALLER_FIELDS: dict[str, Callable[[], Any]] = {
     "command": lambda: shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]),
 }
 #: parents: hashes of the policies this one was made from; step / curriculum: the run step
-#: that made it; experts: {task: hash} of a distillation's experts; injected: the feature
-#: groups an input injection added
-_LINEAGE_KEYS = ("parents", "step", "curriculum", "experts", "injected")
+#: that made it, and fingerprint: that step's fingerprint (its run's index.json has the same);
+#: experts: {task: hash} of a distillation's experts; injected: the feature groups an input
+#: injection added
+_LINEAGE_KEYS = ("parents", "step", "curriculum", "fingerprint", "experts", "injected")
 
 
 # --------------------------------------------------------------------------- saving
@@ -80,8 +81,8 @@ def _opt_str(value: Any) -> str | None:
 
 def _lineage(given: Mapping[str, Any] | None) -> dict[str, Any]:
     """The manifest's ``lineage``: every key of _LINEAGE_KEYS, as plain strings."""
-    lineage = {"parents": [], "step": None, "curriculum": None, "experts": {}, "injected": [],
-               **(given or {})}
+    lineage = {"parents": [], "step": None, "curriculum": None, "fingerprint": None,
+               "experts": {}, "injected": [], **(given or {})}
     extra_lineage = sorted(set(lineage) - set(_LINEAGE_KEYS))
     if extra_lineage:
         raise TypeError(f"unknown lineage field(s) {extra_lineage}; known: {_LINEAGE_KEYS}")
@@ -89,6 +90,7 @@ def _lineage(given: Mapping[str, Any] | None) -> dict[str, Any]:
         "parents": [str(p) for p in lineage["parents"]],
         "step": _opt_str(lineage["step"]),
         "curriculum": _opt_str(lineage["curriculum"]),
+        "fingerprint": _opt_str(lineage["fingerprint"]),
         "experts": {str(k): str(v) for k, v in dict(lineage["experts"]).items()},
         "injected": [str(f) for f in lineage["injected"]],
     }

@@ -21,6 +21,9 @@ Format history:
   one normalisation sample count for all inputs (a scalar ``norm.count``).
 - 2: every manifest has ``lineage.experts`` and ``lineage.injected``, and ``norm.count``
   has one count per input.
+- 3: every manifest has ``lineage.fingerprint``: the fingerprint of the curriculum step
+  that made the file (``None`` outside ``plaid run``, and for files of format 2 or older,
+  which did not record it; a run's ``index.json`` still has theirs).
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ import torch
 from .. import __version__
 from ..errors import ArtifactError, PlaidError
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 #: what a migration gets and returns: the file's raw dict (its ``manifest`` entry is
 #: still the stored JSON text) and the parsed manifest
@@ -53,10 +56,17 @@ def _1_to_2(raw: dict, manifest: dict[str, Any]) -> Contents:
     return {**raw, "plaid_artifact": 2, "state_dict": sd}, manifest
 
 
+def _2_to_3(raw: dict, manifest: dict[str, Any]) -> Contents:
+    """Format 2 did not record the step's fingerprint: ``lineage.fingerprint`` is None."""
+    lineage = {**(manifest.get("lineage") or {})}
+    lineage.setdefault("fingerprint", None)
+    return {**raw, "plaid_artifact": 3}, {**manifest, "lineage": lineage, "format_version": 3}
+
+
 #: ``MIGRATIONS[n]`` takes the contents of a hash-checked format-``n`` file and returns
 #: equivalent contents of format ``n + 1`` (``plaid_artifact`` and the manifest's
 #: ``format_version`` set to ``n + 1``; ``sha256`` left alone).
-MIGRATIONS: dict[int, Callable[[dict, dict[str, Any]], Contents]] = {1: _1_to_2}
+MIGRATIONS: dict[int, Callable[[dict, dict[str, Any]], Contents]] = {1: _1_to_2, 2: _2_to_3}
 
 
 def check_version(path: Path, version: Any) -> int:

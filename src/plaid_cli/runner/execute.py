@@ -277,7 +277,7 @@ def _job_for(cur, path: Path, root: Path, r: SeedRun, p: PlannedStep, checkpoint
         curriculum=cur.name, command=f"{command} (step {p.step.id}, seed {r.seed})",
         checkpoint_every_s=checkpoint_every_s,
         eval_episodes=cur.defaults.eval.episodes, eval_seconds=cur.defaults.eval.seconds,
-        seed=r.seed,
+        seed=r.seed, fingerprint=p.fingerprint,
     )
     reuse = getattr(r.store, "find_reuse", None)
     if p.reason == "reused" and reuse is not None and p.fingerprint in reuse.found:

@@ -39,6 +39,8 @@ class StepJob:
     reuse_from: str | None = None
     reuse_label: str | None = None
     seed: int = 0
+    #: the step's fingerprint, recorded in its artifact's lineage
+    fingerprint: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -54,7 +56,7 @@ def _task(t: dict):
 
 
 def _lineage(job: StepJob) -> dict[str, Any]:
-    return {"step": job.step_id, "curriculum": job.curriculum}
+    return {"step": job.step_id, "curriculum": job.curriculum, "fingerprint": job.fingerprint}
 
 
 # ----------------------------------------------------------------------------------------

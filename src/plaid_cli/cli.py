@@ -196,7 +196,8 @@ def train(
         raise PlaidError("give --task or --tasks, not both")
     cfg = TrainConfig(
         out=output, tasks=task_list, algo=algo.value, samples=samples, seed=seed, init=init,
-        reset_std=reset_std, settings=parse_set(set_), features=tuple(_csv(features)) if features else None,
+        reset_std=reset_std, settings=parse_set(set_),
+        features=tuple(_csv(features)) if features else None,
         reward=make_reward_config(reward.value), checkpoint_every_s=checkpoint_every,
         eval_episodes=eval_episodes, command=command_line(), tensorboard=tensorboard,
     )

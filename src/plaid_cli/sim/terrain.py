@@ -405,6 +405,10 @@ class Terrain:
         model.geom_pos[gid, 2] = geom_z
 
 
+_FLAT = Terrain("flat", np.zeros(NCOL))
+_FLAT.heights.setflags(write=False)  # shared by every flat episode
+
+
 def check_model(model: mujoco.MjModel) -> tuple[int, int]:
     """Check that ``model``'s terrain hfield and geom match this module's grid.
 
@@ -607,6 +611,8 @@ def generate(kind: str, params: BaseModel | None, rng: np.random.Generator) -> T
         raise ConfigError(
             f"Terrain '{kind}' takes {cls.__name__} parameters, not {type(params).__name__}."
         )
+    if kind == "flat":  # no parameters and nothing random: the one shared flat profile
+        return _FLAT
     sections: tuple[tuple[float, float, str], ...] = ()
     if kind == "mixed":
         heights, sections = _mixed(params, rng)  # type: ignore[arg-type]

@@ -181,15 +181,12 @@ class VecBiped:
                 self._terrain_params[i] = self.tasks[i].terrain_params()
             rng = self.rngs[i]
             t = self.tasks[i]
+            ter = terrain_mod.generate(t.terrain, self._terrain_params[i], rng)
             old = self.terrains[i]
-            if t.terrain == "flat" and old is not None and old.kind == "flat":
-                pass  # flat ground draws nothing from rng and is already in the model
-            else:
-                ter = terrain_mod.generate(t.terrain, self._terrain_params[i], rng)
-                if old is None or not np.array_equal(old.heights, ter.heights):
-                    ter.apply(self.models[i])  # (the same heights: already in the model)
-                self.terrains[i] = ter
-                self.heights[i] = ter.heights
+            if old is None or not np.array_equal(old.heights, ter.heights):
+                ter.apply(self.models[i])  # (the same heights: already in the model)
+            self.terrains[i] = ter
+            self.heights[i] = ter.heights
             self.clip_t0[i] = rng.uniform(0.0, self.clip.duration) if self.random_init else 0.0
         s = self.clip.sample(self.clip_t0[ids])
         r = self.ids

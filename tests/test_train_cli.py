@@ -9,6 +9,9 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
+
+from plaid_cli.policy import artifact
 
 TINY = ["--set", "num_envs=4", "--set", "horizon=32", "--set", "minibatch=64"]
 
@@ -57,8 +60,6 @@ def test_transfer_with_reset_std(trained, tmp_path, plaid):
     out = tmp_path / "reset.pt"
     plaid("train", "--task", "incline", "--from", trained, "--reset-std", 0.5,
           "--samples", 128, *TINY, "-o", out, "--eval-episodes", 1)
-    import torch
-    from plaid_cli.policy import artifact
     for path, want in ((trained, 0.2), (out, 0.5)):
         policy, _ = artifact.load_policy(path)
         assert float(torch.exp(policy.log_std.detach()).mean()) == pytest.approx(want, rel=0.05)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from test_run_safety import PARALLEL, rows
+from test_run_safety import parallel, rows
 from test_runner import explicit, read_index
 
 
@@ -155,8 +155,7 @@ def test_killed_worker_and_lost_node_are_retried_and_resume(plaid, tmp_path, clu
     c, worker = cluster
     budget = 3200
     cur = tmp_path / "par.yaml"
-    cur.write_text(PARALLEL.replace("budget: 3200", "budget: ray").replace(
-        "budgets: {}", f"budgets: {{ray: {{learn: {budget}, transfer: {budget}, distill: 256}}}}"))
+    cur.write_text(parallel(budget, distill=256))
     run = tmp_path / "runs" / "par" / "0"
     learn = ["learn-flat", "learn-incline"]
     proc = plaid.start("run", cur, "--runs", "runs", "--executor", "ray", "--address",

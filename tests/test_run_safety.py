@@ -33,18 +33,26 @@ def wait_for(cond, proc, limit=240.0):
         time.sleep(0.1)
 
 
-PARALLEL = f"""
+def parallel(learn: int, distill: int = 1280) -> str:
+    """The parallel strategy over flat and incline with `learn` samples per learner."""
+    return f"""
 version: 1
 name: par
 strategy: parallel
 order: [flat, incline]
 defaults:
-  budget: 3200
+  budget: test
   settings: {TINY}
   distill_settings: {DTINY}
   eval: {{episodes: 1, seconds: 0.5}}
-budgets: {{}}
+budgets: {{test: {{learn: {learn}, transfer: {learn}, distill: {distill}}}}}
 """
+
+
+# Learn steps long enough that neither worker can finish while the test starts two more
+# `plaid` processes between seeing both steps' first rows and sending the signal (at 3200
+# samples one step did finish first on CI once).
+PAR_LEARN = 9600
 
 
 @pytest.mark.parametrize("sig, jobs", [(signal.SIGINT, 1), (signal.SIGTERM, 1),
@@ -55,8 +63,8 @@ def test_signal_checkpoints_running_steps_and_rerun_resumes_exactly(plaid, tmp_p
         cur.write_text(explicit(budget=budget))
     else:
         cur, name, learn, budget = tmp_path / "par.yaml", "par", ["learn-flat",
-                                                                 "learn-incline"], 3200
-        cur.write_text(PARALLEL)
+                                                                 "learn-incline"], PAR_LEARN
+        cur.write_text(parallel(PAR_LEARN))
     run = tmp_path / "runs" / name / "0"
     proc = plaid.start("run", cur, "--runs", "runs", "--jobs", jobs, cwd=tmp_path)
     wait_for(lambda: all(rows(run, s) for s in learn), proc)

@@ -212,3 +212,73 @@ def test_cli_report_writes_the_page_and_refuses_a_non_run(plaid, tmp_path):
     assert "README.md" in p.stdout
     bad = plaid("report", tmp_path, "-o", tmp_path / "x", "--no-gif", check=False)
     assert bad.returncode != 0 and "not a plaid run directory" in bad.stderr + bad.stdout
+
+
+def _learn_record(run: Path, step: str, task: str, parents: list[str], fp: str,
+                  curve: list[float], result: float, falls: int, started: str) -> dict:
+    """A finished learn step on one task: its metrics rows (128 samples each) on disk and
+    its index entry."""
+    rows = [{"samples": 128 * (i + 1), "charts/avg_reward": 0.0,
+             f"charts/avg_reward/{task}": y} for i, y in enumerate(curve)]
+    (run / f"{step}.metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return {"kind": "learn", "fingerprint": fp, "parents": parents, "tasks": [task],
+            "artifact": f"models/x/{step}.pt", "started": started,
+            "finished": started, "samples": 128 * len(curve),
+            "evaluation": {task: {"avg_reward": result, "falls": falls, "episodes": 10}}}
+
+
+def _record(base: Path, method: str, seed: int, steps: dict) -> Path:
+    run = base / method / str(seed)
+    run.mkdir(parents=True)
+    recs = {sid: _learn_record(run, sid, **kw) for sid, kw in steps.items()}
+    (run / "index.json").write_text(json.dumps({"format": 1, "curriculum": method,
+                                                "seed": seed, "steps": recs}))
+    return run
+
+
+def test_transfer_against_scratch_is_computed_from_the_learn_steps(tmp_path):
+    """Jumpstart, mean, samples to the level and the Welch differences, by hand; a step
+    reused by a second run (same fingerprint) counts once; a task learned only one way
+    (flat) is left out."""
+    up = [0.5, 0.6, 0.7, 0.8, 0.9, 0.9, 0.9, 0.9]      # rolling mean of 5 hits 0.8 at row 7
+    slow = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]    # never gets there
+    slow2 = [0.1, 0.3, 0.5, 0.7, 0.9, 1.0, 1.0, 1.0]   # row 7: mean(.5 .7 .9 1 1) = .82
+    flat = dict(step="learn-flat", task="flat", parents=[], curve=up, result=0.9, falls=0,
+                started="1")
+    runs = []
+    for seed, (res, f) in enumerate([(0.90, 0), (0.80, 2)]):
+        runs.append(_record(tmp_path, "plaid", seed, {
+            "learn-flat": {**{k: v for k, v in flat.items() if k != "step"}, "fp": f"f{seed}"},
+            "learn-incline": dict(task="incline", parents=["inject-terrain"], fp=f"t{seed}",
+                                  curve=up, result=res, falls=f, started="2")}))
+    for seed, (res, c) in enumerate([(0.95, slow), (0.85, slow2)]):
+        runs.append(_record(tmp_path, "parallel", seed, {
+            "learn-incline": dict(task="incline", parents=[], fp=f"s{seed}", curve=c,
+                                  result=res, falls=0, started="2")}))
+    # tl_only seed 0 reused plaid seed 0's incline transfer: the same fingerprint
+    runs.append(_record(tmp_path, "tl_only", 0, {
+        "learn-incline": dict(task="incline", parents=["inject-terrain"], fp="t0", curve=up,
+                              result=0.90, falls=0, started="2")}))
+    summaries = [report.load_run(r) for r in runs]
+    steps = report.new_task_steps(summaries)
+    assert sorted((s.method, s.task, s.seed) for s in steps) == [
+        ("parallel", "incline", 0), ("parallel", "incline", 1), ("plaid", "flat", 0),
+        ("plaid", "flat", 1), ("plaid", "incline", 0), ("plaid", "incline", 1)]
+    t = next(s for s in steps if s.method == "plaid" and s.task == "incline")
+    assert t.start == "transfer from inject-terrain"
+    assert t.jumpstart == pytest.approx(0.7) and t.mean == pytest.approx(np.mean(up))
+    assert t.to_level == 7 * 128
+    by_seed = {s.seed: s for s in steps if s.method == "parallel"}
+    assert by_seed[0].to_level is None and by_seed[1].to_level == 7 * 128
+    assert by_seed[0].start == "scratch"
+
+    md = "\n".join(report._transfer_table(summaries))
+    assert "| flat |" not in md and "tl_only" not in md
+    row = _row(md, "incline")  # the first incline row: plaid's transfer
+    assert row[:3] == ["plaid", "transfer from inject-terrain", "2"]
+    assert row[3] == "0.700 ± 0.000" and row[6] == "0.850 ± 0.071" and row[7] == "0/10 2/10"
+    assert row[5] == "896 ± 0 (n 2)"
+    d, lo, hi = report.welch_interval([0.90, 0.80], [0.95, 0.85])
+    diff_row = [line for line in md.splitlines() if line.startswith("| incline | plaid, ")][0]
+    assert f"{d:+,.3f} [{lo:+,.3f}, {hi:+,.3f}]" in diff_row
+    assert "too few seeds" in diff_row  # only one scratch seed reached the level

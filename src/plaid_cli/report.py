@@ -18,6 +18,9 @@ curriculum are one *method*, their seeds aggregated as mean ± sample std. The r
   cross the whole time without falling and the distance walked; the evaluation is stored
   beside the run (``mixed_zero_shot.json``, tied to the policy's sha256) so the report can
   be regenerated from committed run records without simulating again;
+- learning a new task by transfer against learning it from scratch: every learn step on a
+  single task (once per fingerprint), its jumpstart, training reward, samples to a reward
+  level and its own evaluation, and transfer − scratch with Welch intervals per task;
 - a GIF of each method's final policy on the mixed terrain (``gif=True``).
 
 The tables are a pure function of the run records (:func:`tables`), so regenerating the
@@ -381,6 +384,146 @@ def _mixed_table(by) -> list[str]:
     return lines
 
 
+# ---------------------------------------------------------------------------------------
+# learning a new task: transfer against scratch
+
+#: a learn step's training curve has "reached" LEVEL when the mean of its last LEVEL_ROWS
+#: metrics rows is at or above it
+LEVEL, LEVEL_ROWS = 0.8, 5
+
+
+@dataclass
+class NewTask:
+    """One learn step on a single task, as the transfer-vs-scratch table needs it."""
+
+    task: str
+    method: str
+    seed: Any
+    step: str
+    start: str            # "scratch" or "transfer from <parent step>"
+    avg_reward: float     # the step's own evaluation of its result
+    falls: int
+    episodes: int
+    jumpstart: float      # training reward over the first LEVEL_ROWS rows
+    mean: float           # training reward averaged over the whole step (area / budget)
+    to_level: int | None  # samples until the curve reached LEVEL (None: never)
+    samples: int
+
+
+def _training_rewards(run: RunSummary, rec: dict, task: str) -> tuple[list[int], list[float]]:
+    f = _local(run.dir, rec["artifact"]).with_suffix("")
+    metrics = f.with_name(f.name + ".metrics.jsonl")
+    xs, ys = [], []
+    if metrics.exists():
+        for line in metrics.read_text().splitlines():
+            row = json.loads(line)
+            y = row.get(f"charts/avg_reward/{task}", row.get("charts/avg_reward"))
+            if y is not None:
+                xs.append(int(row["samples"]))
+                ys.append(float(y))
+    return xs, ys
+
+
+def new_task_steps(runs: list[RunSummary]) -> list[NewTask]:
+    """Every finished single-task learn step with a training curve, once per fingerprint
+    (a step reused by another run counts for the first method in display order)."""
+    out, seen = [], set()
+    for method, rs in _methods(runs).items():
+        for r in rs:
+            for sid in _order(r.steps):
+                rec = r.steps[sid]
+                tasks = rec.get("tasks") or []
+                if (rec.get("kind") != "learn" or not rec.get("finished") or len(tasks) != 1
+                        or rec.get("fingerprint") in seen):
+                    continue
+                task = tasks[0]
+                ev = (rec.get("evaluation") or {}).get(task)
+                xs, ys = _training_rewards(r, rec, task)
+                if not isinstance(ev, dict) or len(ys) < LEVEL_ROWS:
+                    continue
+                seen.add(rec.get("fingerprint"))
+                roll = [float(np.mean(ys[max(0, i - LEVEL_ROWS + 1):i + 1]))
+                        for i in range(len(ys))]
+                hit = next((x for x, y in zip(xs, roll) if y >= LEVEL), None)
+                parents = rec.get("parents") or []
+                out.append(NewTask(
+                    task=task, method=method, seed=r.seed, step=sid,
+                    start=f"transfer from {parents[0]}" if parents else "scratch",
+                    avg_reward=float(ev["avg_reward"]), falls=int(ev["falls"]),
+                    episodes=int(ev["episodes"]), jumpstart=float(np.mean(ys[:LEVEL_ROWS])),
+                    mean=float(np.mean(ys)), to_level=hit,
+                    samples=int(rec.get("samples") or xs[-1])))
+    return out
+
+
+def _transfer_table(runs: list[RunSummary]) -> list[str]:
+    steps = new_task_steps(runs)
+    groups: dict[tuple[str, str, str], list[NewTask]] = defaultdict(list)
+    for s in steps:
+        groups[(s.task, s.method, s.start)].append(s)
+    # only the tasks that were learned both ways
+    tasks = [t for t in dict.fromkeys(s.task for s in steps)
+             if {g[2] == "scratch" for g in groups if g[0] == t} == {True, False}]
+    if not tasks:
+        return ["No task among these runs was learned both by transfer and from scratch."]
+    lines = [f"Each learn step on one task, once per fingerprint (a step another run reused "
+             f"counts once). *Jumpstart*: training reward over the first {LEVEL_ROWS} rows; "
+             "*mean*: training reward averaged over the step (area under the curve / "
+             f"budget); *to {LEVEL}*: samples until the mean of the last {LEVEL_ROWS} rows "
+             f"reached {LEVEL} (n: how many seeds got there); *result*: the step's own "
+             "evaluation of its policy. The training reward is measured with exploration "
+             "noise, so a policy with a smaller std scores higher on it at the same mean "
+             "action; the result column has no noise.", "",
+             f"| task | method | start | seeds | jumpstart | mean | to {LEVEL} (samples) | "
+             "result | falls |", "|---|---|---|---|---|---|---|---|---|"]
+    for t in tasks:
+        for (task, method, start), g in groups.items():
+            if task != t:
+                continue
+            hits = [s.to_level for s in g if s.to_level is not None]
+            lines.append(
+                f"| {t} | {method} | {start} | {len(g)} | {_fmt([s.jumpstart for s in g])} | "
+                f"{_fmt([s.mean for s in g])} | {_fmt(hits, 0)} (n {len(hits)}) | "
+                f"{_fmt([s.avg_reward for s in g])} | "
+                + " ".join(f"{s.falls}/{s.episodes}" for s in g) + " |")
+    lines += ["", "Transfer − scratch, 95 % Welch interval over seeds (result: the step's "
+              f"evaluation; to {LEVEL}: samples, negative = transfer faster, over the seeds "
+              "that got there):", "",
+              f"| task | transfer (method, start) | result difference | to {LEVEL} "
+              "difference | reading |", "|---|---|---|---|---|"]
+    for t in tasks:
+        scratch = [s for (task, _, start), g in groups.items() if task == t
+                   and start == "scratch" for s in g]
+        for (task, method, start), g in groups.items():
+            if task != t or start == "scratch":
+                continue
+            res = welch_interval([s.avg_reward for s in g], [s.avg_reward for s in scratch])
+            lvl = welch_interval([s.to_level for s in g if s.to_level is not None],
+                                 [s.to_level for s in scratch if s.to_level is not None])
+            lines.append(f"| {t} | {method}, {start} | {_diff(res, 3)} | {_diff(lvl, 0)} | "
+                         f"{_transfer_reading(res, lvl)} |")
+    return lines
+
+
+def _diff(iv: tuple[float, float, float] | None, digits: int) -> str:
+    if iv is None:
+        return "— (fewer than 2 seeds a side)"
+    spec = f"+,.{digits}f"
+    return f"{format(iv[0], spec)} [{format(iv[1], spec)}, {format(iv[2], spec)}]"
+
+
+def _transfer_reading(res, lvl) -> str:
+    def side(iv, better_if_negative: bool, what: str) -> str:
+        if iv is None:
+            return f"{what}: too few seeds"
+        _, lo, hi = iv
+        if lo <= 0 <= hi:
+            return f"{what}: not separable"
+        better = (hi < 0) if better_if_negative else (lo > 0)
+        return f"{what}: transfer {'better' if better else 'worse'}"
+    return side(lvl, True, "speed") + "; " + side(res, False, "result")
+
+
 def tables(all_runs: list[RunSummary]) -> str:
     """Every table of the report, as Markdown: a pure function of the run records.
 
@@ -410,6 +553,8 @@ def tables(all_runs: list[RunSummary]) -> str:
     out += _cost_table(by)
     out += ["", "### Mixed terrain, zero-shot", ""]
     out += _mixed_table(by)
+    out += ["", "### Learning a new task: transfer against scratch", ""]
+    out += _transfer_table(runs)
     out += ["", "### Runs", "", "| method | seed | run record | final policy | sha256 |",
             "|---|---|---|---|---|"]
     for method, rs in _methods(all_runs).items():

@@ -148,3 +148,24 @@ def test_kill_9_in_a_long_learn_step_then_resume(plaid, tmp_path):
     rows = [json.loads(line) for line in (run / "flat.metrics.jsonl").read_text().splitlines()]
     samples = [r["samples"] for r in rows]
     assert samples == list(range(128, 12_800 + 1, 128))  # nothing lost, nothing twice
+
+
+def test_only_runs_the_chosen_steps_and_what_they_use(plaid, tmp_path):
+    """--only incline runs flat, flat-sighted and incline and leaves the distillation and
+    the evaluation to the next run, which finds the three cached; an id that is not a step
+    is refused, naming the closest one."""
+    cur = tmp_path / "tiny.yaml"
+    cur.write_text(explicit())
+    p = plaid("plan", cur, "--runs", "runs", "--only", "incline", cwd=tmp_path)
+    assert p.stdout.count("not selected") == 2
+    plaid("run", cur, "--runs", "runs", "--only", "incline", "-q", cwd=tmp_path)
+    idx = read_index(tmp_path / "runs" / "tiny" / "0")
+    assert {k for k, v in idx.items() if v.get("finished")} == {"flat", "flat-sighted",
+                                                                 "incline"}
+    assert "both" not in idx and "eval" not in idx
+    p = plaid("run", cur, "--runs", "runs", cwd=tmp_path)
+    assert p.stdout.count("cached") == 3 and "▶ both" in p.stdout
+    assert all(r.get("finished") for r in read_index(tmp_path / "runs" / "tiny" / "0").values())
+    bad = plaid("run", cur, "--runs", "runs", "--only", "inclin", cwd=tmp_path, check=False)
+    assert bad.returncode != 0 and "Traceback" not in bad.stderr
+    assert "--only 'inclin' is not a step" in bad.stderr and "'incline'" in bad.stderr

@@ -67,6 +67,12 @@ RunsOpt = Annotated[Path, typer.Option(
     "--runs", help="Where runs are stored (<runs>/<curriculum>/<seed>).")]
 
 
+OnlyOpt = Annotated[Optional[list[str]], typer.Option(
+    "--only", metavar="STEP",
+    help="Run just this step and the steps it uses (repeatable); the others wait for a "
+    "later run. Fingerprints are unchanged, so that run reuses what this one made.")]
+
+
 def _version(value: bool) -> None:
     if value:
         out.print(f"plaid {__version__}")
@@ -444,13 +450,14 @@ def plan(
     budget: BudgetOpt = None,
     set_: SetOpt = None,
     no_reuse: NoReuseOpt = False,
+    only: OnlyOpt = None,
 ) -> None:
     """Show every step, its kind, inputs and budget, and whether it will run and why."""
     from .curriculum import dot, mermaid
     from .runner.execute import prepare
 
     _, runs = prepare(curriculum, runs_dir, seed or None, Path("."),
-                      overrides=_overrides(budget, set_), reuse=not no_reuse)
+                      overrides=_overrides(budget, set_), reuse=not no_reuse, only=only)
     for r in runs:
         if fmt is PlanFormat.mermaid:
             out.print(mermaid(r.planned), markup=False, highlight=False)
@@ -533,6 +540,7 @@ def run(
     address: AddressOpt = None,
     step_cpus: StepCpusOpt = None,
     work_dir: WorkDirOpt = None,
+    only: OnlyOpt = None,
 ) -> None:
     """Run a curriculum: cached steps are skipped, interrupted ones resume."""
     import time as _time
@@ -553,7 +561,7 @@ def run(
                               checkpoint_every_s=checkpoint_every, on_event=progress.handle,
                               overrides=overrides, reuse=not no_reuse,
                               command=command_line(), executor=executor.value,
-                              ray_options=ray_options)
+                              ray_options=ray_options, only=only)
     out.print(f"done in {_time.monotonic() - t0:.0f} s: "
               + ", ".join(str(r.store.dir) for r in runs))
     if report_dir is not None:

@@ -19,7 +19,7 @@ import hashlib
 import json
 import os
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -303,3 +303,42 @@ def dot(items: Iterable[PlannedStep | CompiledStep]) -> str:
             lines.append(f"  {q(p)} -> {q(s.id)};")
     lines.append("}")
     return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------
+# selecting part of a plan
+# ----------------------------------------------------------------------------------------
+def needed_by(planned: list[PlannedStep], only: Iterable[str]) -> set[str]:
+    """The ids of the ``only`` steps and of every step they use, directly or not.
+
+    Raises PlaidError naming an id that is not a step of the plan."""
+    from ..errors import PlaidError
+    from .source import did_you_mean
+
+    by_id = {p.step.id: p for p in planned}
+    todo = list(dict.fromkeys(only))
+    for sid in todo:
+        if sid not in by_id:
+            raise PlaidError(f"--only {sid!r} is not a step of this curriculum"
+                             f"{did_you_mean(sid, by_id)}; its steps are "
+                             f"{', '.join(by_id)}")
+    keep: set[str] = set()
+    while todo:
+        sid = todo.pop()
+        if sid not in keep:
+            keep.add(sid)
+            todo.extend(by_id[sid].step.parents)
+    return keep
+
+
+def select(planned: list[PlannedStep], only: Iterable[str] | None) -> list[PlannedStep]:
+    """The plan with the steps ``only`` does not need taken out: each of them that would
+    run (or reuse, or is blocked) is skipped instead, reason "not selected"; cached ones
+    stay as they are. ``only`` None: the whole plan."""
+    if only is None:
+        return planned
+    keep = needed_by(planned, only)
+    return [p if p.step.id in keep or p.status == "skip" else
+            replace(p, status="skip", reason="not selected",
+                    detail="not among --only's steps or the steps they use")
+            for p in planned]

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..curriculum import compile_curriculum, load_curriculum, plan
-from ..curriculum.plan import PlannedStep
+from ..curriculum.plan import PlannedStep, select
 from ..errors import PlaidError
 from .steps import StepJob, run_step
 from .store import RunStore, find_finished
@@ -76,9 +76,11 @@ class _Reuse:
 
 def prepare(path: Path, out_root: Path, seeds: list[int] | None, root: Path,
             overrides: list | None = None, reuse: bool = True,
-            lock_command: str | None = None) -> tuple[Any, list[SeedRun]]:
+            lock_command: str | None = None,
+            only: list[str] | None = None) -> tuple[Any, list[SeedRun]]:
     """Load, override, compile and plan a curriculum for each seed. With ``lock_command``
-    each seed's run directory is locked (before its index is read) for that command."""
+    each seed's run directory is locked (before its index is read) for that command;
+    with ``only`` (step ids) just those steps and the steps they use are planned to run."""
     from ..curriculum.overrides import apply_overrides
     from ..sim import terrain
 
@@ -100,7 +102,7 @@ def prepare(path: Path, out_root: Path, seeds: list[int] | None, root: Path,
                           "overrides": [o.text for o in overrides or []]}
             if reuse:
                 store.find_reuse = _Reuse(out_root, d)
-            runs.append(SeedRun(seed, store, plan(compiled, store, root=root)))
+            runs.append(SeedRun(seed, store, select(plan(compiled, store, root=root), only)))
     except BaseException:
         for st in stores:
             st.unlock()
@@ -305,11 +307,14 @@ def run_curriculum(
     command: str | None = None,
     executor: str = "local",
     ray_options: Any = None,
+    only: list[str] | None = None,
 ) -> list[SeedRun]:
     """Run every step that must run, for every seed; returns the (final) plans.
 
     ``executor``: ``"local"`` (this process, or ``jobs`` processes) or ``"ray"`` (a Ray
     task per step, :mod:`.ray_executor`, configured by ``ray_options``, a ``RayOptions``).
+
+    ``only``: run just these step ids and the steps they use (the others are skipped).
 
     Events for ``on_event(kind, info)``: ``plan`` (one per step), ``start``, ``progress``
     (a trainer's metrics row), ``finish``. Raises :class:`RunInterrupted` (exit 130 / 143)
@@ -330,7 +335,8 @@ def run_curriculum(
             return RayExecutor(opts, ids, emit)
     elif executor != "local":
         raise PlaidError(f"unknown executor {executor!r}; choose local or ray")
-    cur, runs = prepare(path, out_root, seeds, root, overrides, reuse, lock_command=command)
+    cur, runs = prepare(path, out_root, seeds, root, overrides, reuse, lock_command=command,
+                        only=only)
     try:
         return _schedule(cur, path, root, runs, jobs, checkpoint_every_s, emit, command,
                          make_executor)

@@ -255,13 +255,22 @@ def test_transfer_against_scratch_is_computed_from_the_learn_steps(tmp_path):
         runs.append(_record(tmp_path, "parallel", seed, {
             "learn-incline": dict(task="incline", parents=[], fp=f"s{seed}", curve=c,
                                   result=res, falls=0, started="2")}))
+    # a curriculum comparing its own pair: none-transfer-* against none-scratch-*
+    for seed in (0, 1):
+        runs.append(_record(tmp_path, "tvs", seed, {
+            "none-transfer-incline": dict(task="incline", parents=["none-inject-terrain"],
+                                          fp=f"nt{seed}", curve=up, result=0.7, falls=1,
+                                          started="2"),
+            "none-scratch-incline": dict(task="incline", parents=[], fp=f"ns{seed}",
+                                         curve=slow, result=0.6 + 0.1 * seed, falls=3,
+                                         started="3")}))
     # tl_only seed 0 reused plaid seed 0's incline transfer: the same fingerprint
     runs.append(_record(tmp_path, "tl_only", 0, {
         "learn-incline": dict(task="incline", parents=["inject-terrain"], fp="t0", curve=up,
                               result=0.90, falls=0, started="2")}))
     summaries = [report.load_run(r) for r in runs]
     steps = report.new_task_steps(summaries)
-    assert sorted((s.method, s.task, s.seed) for s in steps) == [
+    assert sorted((s.method, s.task, s.seed) for s in steps if s.method != "tvs") == [
         ("parallel", "incline", 0), ("parallel", "incline", 1), ("plaid", "flat", 0),
         ("plaid", "flat", 1), ("plaid", "incline", 0), ("plaid", "incline", 1)]
     t = next(s for s in steps if s.method == "plaid" and s.task == "incline")
@@ -275,10 +284,20 @@ def test_transfer_against_scratch_is_computed_from_the_learn_steps(tmp_path):
     md = "\n".join(report._transfer_table(summaries))
     assert "| flat |" not in md and "tl_only" not in md
     row = _row(md, "incline")  # the first incline row: plaid's transfer
-    assert row[:3] == ["plaid", "transfer from inject-terrain", "2"]
-    assert row[3] == "0.700 ± 0.000" and row[6] == "0.850 ± 0.071" and row[7] == "0/10 2/10"
-    assert row[5] == "896 ± 0 (n 2)"
+    assert row[:4] == ["plaid", "learn-incline", "transfer from inject-terrain", "2"]
+    assert row[4] == "0.700 ± 0.000" and row[7] == "0.850 ± 0.071" and row[8] == "0/10 2/10"
+    assert row[6] == "896 ± 0 (n 2)"
+
+    def diff_row(start: str) -> list[str]:
+        line = next(x for x in md.splitlines() if x.startswith(start))
+        return [c.strip() for c in line.strip().strip("|").split("|")]
+
     d, lo, hi = report.welch_interval([0.90, 0.80], [0.95, 0.85])
-    diff_row = [line for line in md.splitlines() if line.startswith("| incline | plaid, ")][0]
-    assert f"{d:+,.3f} [{lo:+,.3f}, {hi:+,.3f}]" in diff_row
-    assert "too few seeds" in diff_row  # only one scratch seed reached the level
+    cells = diff_row("| incline | plaid: learn-incline |")
+    assert cells[2] == "parallel: learn-incline"  # no scratch of its own: the strategies'
+    assert cells[3] == f"{d:+,.3f} [{lo:+,.3f}, {hi:+,.3f}]"
+    assert "too few seeds" in cells[5]  # only one scratch seed reached the level
+    d, lo, hi = report.welch_interval([0.7, 0.7], [0.6, 0.7])
+    cells = diff_row("| incline | tvs: none-transfer-incline |")
+    assert cells[2] == "tvs: none-scratch-incline"  # its own family, not Parallel's
+    assert cells[3] == f"{d:+,.3f} [{lo:+,.3f}, {hi:+,.3f}]"

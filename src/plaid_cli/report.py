@@ -456,52 +456,81 @@ def new_task_steps(runs: list[RunSummary]) -> list[NewTask]:
     return out
 
 
+def _family(step_id: str) -> str:
+    """The part of a step id before "transfer" or "scratch" ("none-" of
+    "none-transfer-incline"); "" when it has neither word (a strategy's "learn-incline")."""
+    cut = [i for w in ("transfer", "scratch") if (i := step_id.find(w)) >= 0]
+    return step_id[:min(cut)] if cut else ""
+
+
+def _scratch_for(t: str, method: str, family: str,
+                 groups: dict[tuple[str, str, str], list[NewTask]]) -> list[NewTask]:
+    """What a transfer is compared with: the scratch steps of its own curriculum in its
+    family (``<x>-scratch-…`` for ``<x>-transfer-…``), else the strategies' scratch
+    learners on the task (the Parallel baseline's ``learn-<task>``)."""
+    def pick(same_method: bool) -> list[NewTask]:
+        return [s for (task, m, sid), g in groups.items() for s in g
+                if task == t and g[0].start == "scratch" and _family(sid) == family
+                and (m == method) == same_method]
+    own = pick(True)
+    if own:
+        return own
+    return [s for (task, _, sid), g in groups.items() for s in g
+            if task == t and g[0].start == "scratch" and _family(sid) == ""]
+
+
 def _transfer_table(runs: list[RunSummary]) -> list[str]:
     steps = new_task_steps(runs)
     groups: dict[tuple[str, str, str], list[NewTask]] = defaultdict(list)
-    for s in steps:
-        groups[(s.task, s.method, s.start)].append(s)
+    for s in steps:  # one group per task, curriculum and step id: its seeds
+        groups[(s.task, s.method, s.step)].append(s)
     # only the tasks that were learned both ways
     tasks = [t for t in dict.fromkeys(s.task for s in steps)
-             if {g[2] == "scratch" for g in groups if g[0] == t} == {True, False}]
+             if {g[0].start == "scratch" for k, g in groups.items() if k[0] == t}
+             == {True, False}]
     if not tasks:
         return ["No task among these runs was learned both by transfer and from scratch."]
     lines = [f"Each learn step on one task, once per fingerprint (a step another run reused "
-             f"counts once). *Jumpstart*: training reward over the first {LEVEL_ROWS} rows; "
-             "*mean*: training reward averaged over the step (area under the curve / "
-             f"budget); *to {LEVEL}*: samples until the mean of the last {LEVEL_ROWS} rows "
-             f"reached {LEVEL} (n: how many seeds got there); *result*: the step's own "
-             "evaluation of its policy. The training reward is measured with exploration "
-             "noise, so a policy with a smaller std scores higher on it at the same mean "
-             "action; the result column has no noise.", "",
-             f"| task | method | start | seeds | jumpstart | mean | to {LEVEL} (samples) | "
-             "result | falls |", "|---|---|---|---|---|---|---|---|---|"]
+             f"counts once), finished runs or not. *Jumpstart*: training reward over the "
+             f"first {LEVEL_ROWS} rows; *mean*: training reward averaged over the step "
+             f"(area under the curve / budget); *to {LEVEL}*: samples until the mean of the "
+             f"last {LEVEL_ROWS} rows reached {LEVEL} (n: how many seeds got there); "
+             "*result*: the step's own evaluation of its policy. The training reward is "
+             "measured with exploration noise, so a policy with a smaller std scores higher "
+             "on it at the same mean action; the result column has no noise.", "",
+             f"| task | method | step | start | seeds | jumpstart | mean | to {LEVEL} "
+             "(samples) | result | falls |", "|---|---|---|---|---|---|---|---|---|---|"]
     for t in tasks:
-        for (task, method, start), g in groups.items():
+        for (task, method, sid), g in groups.items():
             if task != t:
                 continue
             hits = [s.to_level for s in g if s.to_level is not None]
             lines.append(
-                f"| {t} | {method} | {start} | {len(g)} | {_fmt([s.jumpstart for s in g])} | "
-                f"{_fmt([s.mean for s in g])} | {_fmt(hits, 0)} (n {len(hits)}) | "
-                f"{_fmt([s.avg_reward for s in g])} | "
+                f"| {t} | {method} | {sid} | {g[0].start} | {len(g)} | "
+                f"{_fmt([s.jumpstart for s in g])} | {_fmt([s.mean for s in g])} | "
+                f"{_fmt(hits, 0)} (n {len(hits)}) | {_fmt([s.avg_reward for s in g])} | "
                 + " ".join(f"{s.falls}/{s.episodes}" for s in g) + " |")
-    lines += ["", "Transfer − scratch, 95 % Welch interval over seeds (result: the step's "
+    lines += ["", "Transfer − scratch, 95 % Welch interval over seeds. Each transfer is "
+              "compared with the scratch steps of its own curriculum named like it "
+              "(`<x>-transfer-…` against `<x>-scratch-…`), or else with the strategies' "
+              "scratch learners of the task (Parallel's `learn-<task>`). Result: the step's "
               f"evaluation; to {LEVEL}: samples, negative = transfer faster, over the seeds "
-              "that got there):", "",
-              f"| task | transfer (method, start) | result difference | to {LEVEL} "
-              "difference | reading |", "|---|---|---|---|---|"]
+              "that got there.", "",
+              f"| task | transfer (method: step) | against | result difference | to {LEVEL} "
+              "difference | reading |", "|---|---|---|---|---|---|"]
     for t in tasks:
-        scratch = [s for (task, _, start), g in groups.items() if task == t
-                   and start == "scratch" for s in g]
-        for (task, method, start), g in groups.items():
-            if task != t or start == "scratch":
+        for (task, method, sid), g in groups.items():
+            if task != t or g[0].start == "scratch":
                 continue
+            scratch = _scratch_for(t, method, _family(sid), groups)
+            if not scratch:
+                continue
+            against = ", ".join(dict.fromkeys(f"{s.method}: {s.step}" for s in scratch))
             res = welch_interval([s.avg_reward for s in g], [s.avg_reward for s in scratch])
             lvl = welch_interval([s.to_level for s in g if s.to_level is not None],
                                  [s.to_level for s in scratch if s.to_level is not None])
-            lines.append(f"| {t} | {method}, {start} | {_diff(res, 3)} | {_diff(lvl, 0)} | "
-                         f"{_transfer_reading(res, lvl)} |")
+            lines.append(f"| {t} | {method}: {sid} | {against} | {_diff(res, 3)} | "
+                         f"{_diff(lvl, 0)} | {_transfer_reading(res, lvl)} |")
     return lines
 
 
@@ -554,7 +583,7 @@ def tables(all_runs: list[RunSummary]) -> str:
     out += ["", "### Mixed terrain, zero-shot", ""]
     out += _mixed_table(by)
     out += ["", "### Learning a new task: transfer against scratch", ""]
-    out += _transfer_table(runs)
+    out += _transfer_table(all_runs)
     out += ["", "### Runs", "", "| method | seed | run record | final policy | sha256 |",
             "|---|---|---|---|---|"]
     for method, rs in _methods(all_runs).items():

@@ -407,7 +407,6 @@ class NewTask:
     jumpstart: float      # training reward over the first LEVEL_ROWS rows
     mean: float           # training reward averaged over the whole step (area / budget)
     to_level: int | None  # samples until the curve reached LEVEL (None: never)
-    samples: int
 
 
 def _training_rewards(run: RunSummary, rec: dict, task: str) -> tuple[list[int], list[float]]:
@@ -451,8 +450,7 @@ def new_task_steps(runs: list[RunSummary]) -> list[NewTask]:
                     start=f"transfer from {parents[0]}" if parents else "scratch",
                     avg_reward=float(ev["avg_reward"]), falls=int(ev["falls"]),
                     episodes=int(ev["episodes"]), jumpstart=float(np.mean(ys[:LEVEL_ROWS])),
-                    mean=float(np.mean(ys)), to_level=hit,
-                    samples=int(rec.get("samples") or xs[-1])))
+                    mean=float(np.mean(ys)), to_level=hit))
     return out
 
 
@@ -468,15 +466,11 @@ def _scratch_for(t: str, method: str, family: str,
     """What a transfer is compared with: the scratch steps of its own curriculum in its
     family (``<x>-scratch-…`` for ``<x>-transfer-…``), else the strategies' scratch
     learners on the task (the Parallel baseline's ``learn-<task>``)."""
-    def pick(same_method: bool) -> list[NewTask]:
+    def scratch(keep) -> list[NewTask]:
         return [s for (task, m, sid), g in groups.items() for s in g
-                if task == t and g[0].start == "scratch" and _family(sid) == family
-                and (m == method) == same_method]
-    own = pick(True)
-    if own:
-        return own
-    return [s for (task, _, sid), g in groups.items() for s in g
-            if task == t and g[0].start == "scratch" and _family(sid) == ""]
+                if task == t and g[0].start == "scratch" and keep(m, _family(sid))]
+    return (scratch(lambda m, fam: m == method and fam == family)
+            or scratch(lambda m, fam: fam == ""))
 
 
 def _transfer_table(runs: list[RunSummary]) -> list[str]:

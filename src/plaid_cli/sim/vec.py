@@ -183,8 +183,9 @@ class VecBiped:
             t = self.tasks[i]
             ter = terrain_mod.generate(t.terrain, self._terrain_params[i], rng)
             old = self.terrains[i]
-            if old is None or not np.array_equal(old.heights, ter.heights):
-                ter.apply(self.models[i])  # (the same heights: already in the model)
+            # the same heights (the shared flat profile, say) are already in the model
+            if old is None or (old is not ter and not np.array_equal(old.heights, ter.heights)):
+                ter.apply(self.models[i])
             self.terrains[i] = ter
             self.heights[i] = ter.heights
             self.clip_t0[i] = rng.uniform(0.0, self.clip.duration) if self.random_init else 0.0

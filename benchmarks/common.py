@@ -36,9 +36,13 @@ def figures(r: dict) -> dict:
 def train_until(
     policy: ActorCritic, task: str, algo: str, seed: int, budget: float, eval_every: float,
     holds: Callable[[dict], bool], eval_kw: dict, settings: dict | None = None,
+    max_samples: int | None = None, eval_every_samples: int | None = None,
 ) -> dict:
-    """Train ``policy`` on task until ``holds(evaluate(...))`` or ``budget`` seconds of
-    training (evaluation time excluded); the figures at success (or at the end)."""
+    """Train ``policy`` on task until ``holds(evaluate(...))``, or ``budget`` seconds of
+    training (evaluation time excluded), or ``max_samples`` env samples, whichever comes
+    first; the figures at success (or at the end). Evaluations come every ``eval_every``
+    training seconds, or with ``eval_every_samples`` every that many samples instead (a
+    schedule that does not depend on how busy the machine is)."""
     learner_cls, settings_cls = learners()[algo]
     st = make_settings(settings_cls, settings or {}, algo)
     torch.manual_seed(seed)
@@ -47,7 +51,8 @@ def train_until(
     learner = learner_cls(policy, env, st, seed=seed)
 
     train_s = eval_s = 0.0
-    next_eval = eval_every
+    by_samples = eval_every_samples is not None
+    next_eval = eval_every_samples if by_samples else eval_every
     curve: list[dict] = []
     evaluations: list[dict] = []
     success = None
@@ -67,15 +72,17 @@ def train_until(
     try:
         if check():  # already there (e.g. a transferred policy): zero cost
             success = last
-        while success is None and train_s < budget:
+        while success is None and train_s < budget and (
+                max_samples is None or learner.samples < max_samples):
             t = time.perf_counter()
             m = learner.iterate()
             train_s += time.perf_counter() - t
             if "charts/reward_per_step" in m:
                 curve.append({"samples": learner.samples, "wall_s": round(train_s, 2),
                               "reward_per_step": round(m["charts/reward_per_step"], 4)})
-            if train_s >= next_eval:
-                next_eval = train_s + eval_every
+            now = learner.samples if by_samples else train_s
+            if now >= next_eval:
+                next_eval = now + (eval_every_samples if by_samples else eval_every)
                 if check():
                     success = last
         if success is None and last["samples"] != learner.samples:

@@ -20,7 +20,7 @@ learner setting (a YAML/JSON value; e.g. ``--set ptd.batch_size=256``) for an ex
 the settings in use are in each result's ``settings``. Usage:
 
     python benchmarks/time_to_walk.py [--algos ppo ptd] [--seed 0] [--budget 900]
-        [--eval-every 30] [--set ptd.KEY=VALUE ...]
+        [--eval-every 30] [--max-samples N] [--eval-every-samples N] [--set ptd.KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -47,11 +47,13 @@ EVAL = {"episodes": 10, "seconds": 20.0}
 
 
 def time_to_walk(algo: str, seed: int, budget: float, eval_every: float,
-                 settings: dict | None = None) -> dict:
+                 settings: dict | None = None, max_samples: int | None = None,
+                 eval_every_samples: int | None = None) -> dict:
     torch.manual_seed(seed)
     policy = ActorCritic(NetworkSpec(features=FEATURES))
     r = train_until(policy, TASK, algo, seed, budget, eval_every, WalkCriterion().holds, EVAL,
-                    settings=settings)
+                    settings=settings, max_samples=max_samples,
+                    eval_every_samples=eval_every_samples)
     r["result"] = "walks" if r["result"] == "reached" else r["result"]
     return r
 
@@ -64,6 +66,11 @@ def main() -> None:
                     help="training seconds per learner (evaluations excluded)")
     ap.add_argument("--eval-every", type=float, default=30.0,
                     help="training seconds between evaluations")
+    ap.add_argument("--max-samples", type=int, default=None,
+                    help="also stop after this many training samples")
+    ap.add_argument("--eval-every-samples", type=int, default=None,
+                    help="evaluate every this many samples instead of every --eval-every "
+                    "seconds (comparisons of learning speed that a busy machine cannot skew)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="ALGO.KEY=VALUE", help="a learner setting, e.g. ptd.batch_size=256")
     args = ap.parse_args()
@@ -88,13 +95,16 @@ def main() -> None:
         "seed": args.seed,
         "budget_s": args.budget,
         "eval_every_s": args.eval_every,
+        "max_samples": args.max_samples,
+        "eval_every_samples": args.eval_every_samples,
         "evaluation": {"task": TASK, **EVAL},
         "criterion": asdict(WalkCriterion()),
         "results": {},
     }
     for algo in args.algos:
         out["results"][algo] = time_to_walk(algo, args.seed, args.budget, args.eval_every,
-                                            overrides.get(algo))
+                                            overrides.get(algo), args.max_samples,
+                                            args.eval_every_samples)
     print(json.dumps(out, indent=2))
 
 

@@ -64,3 +64,25 @@ def test_replay_refuses_an_empty_recording():
     rec = PhysicsRecorder(VecBiped(2, "flat", seed=0))
     with pytest.raises(ValueError, match="nothing was recorded"):
         replay(rec)
+
+
+def test_train_until_can_budget_and_evaluate_by_samples():
+    """``max_samples`` ends training at the first iterate past it, and
+    ``eval_every_samples`` puts the evaluations on a sample schedule (not a clock)."""
+    from common import train_until
+
+    from plaid_cli.policy.networks import ActorCritic, NetworkSpec
+
+    policy = ActorCritic(NetworkSpec(features=("character",)))
+    per_iterate = 4 * 8  # num_envs x steps_per_iterate
+    r = train_until(
+        policy, "flat", "ptd", 0, budget=1e9, eval_every=1e9, holds=lambda _: False,
+        eval_kw={"episodes": 1, "seconds": 0.2},
+        settings={"num_envs": 4, "steps_per_iterate": 8, "learning_starts": 0,
+                  "update_threads": 1},
+        max_samples=5 * per_iterate, eval_every_samples=2 * per_iterate,
+    )
+    assert r["result"] == "not reached"
+    assert r["training"]["samples"] == 5 * per_iterate
+    # at 0, then at 64 and 128 samples, and once more at the end (160)
+    assert [e["samples"] for e in r["evaluations"]] == [0, 64, 128, 160]

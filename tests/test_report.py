@@ -301,3 +301,7 @@ def test_transfer_against_scratch_is_computed_from_the_learn_steps(tmp_path):
     cells = diff_row("| incline | tvs: none-transfer-incline |")
     assert cells[2] == "tvs: none-scratch-incline"  # its own family, not Parallel's
     assert cells[3] == f"{d:+,.3f} [{lo:+,.3f}, {hi:+,.3f}]"
+    # the transfer reached the level on both seeds, its scratch on neither: said in words
+    assert cells[4] == ("— (only transfer reached 0.8: transfer on 2 of 2 seeds, "
+                        "scratch on 0 of 2)")
+    assert cells[5].startswith("speed: transfer better; result:")

@@ -521,11 +521,30 @@ def _transfer_table(runs: list[RunSummary]) -> list[str]:
                 continue
             against = ", ".join(dict.fromkeys(f"{s.method}: {s.step}" for s in scratch))
             res = welch_interval([s.avg_reward for s in g], [s.avg_reward for s in scratch])
-            lvl = welch_interval([s.to_level for s in g if s.to_level is not None],
-                                 [s.to_level for s in scratch if s.to_level is not None])
+            hit_t = [s.to_level for s in g if s.to_level is not None]
+            hit_s = [s.to_level for s in scratch if s.to_level is not None]
+            lvl = welch_interval(hit_t, hit_s)
+            speed_cell, only = _diff(lvl, 0), _only_one_reached(g, hit_t, scratch, hit_s)
+            if lvl is None and only:
+                speed_cell = f"— ({only})"
             lines.append(f"| {t} | {method}: {sid} | {against} | {_diff(res, 3)} | "
-                         f"{_diff(lvl, 0)} | {_transfer_reading(res, lvl)} |")
+                         f"{speed_cell} | {_transfer_reading(res, lvl, only)} |")
     return lines
+
+
+def _only_one_reached(g: list, hit_t: list, scratch: list, hit_s: list) -> str | None:
+    """When one side reached the level on at least 2 seeds and the other on none of at
+    least 2, that result in words (a difference in samples cannot be taken); else None."""
+    if len(g) < 2 or len(scratch) < 2:
+        return None
+    if len(hit_t) >= 2 and not hit_s:
+        who = "transfer"
+    elif len(hit_s) >= 2 and not hit_t:
+        who = "scratch"
+    else:
+        return None
+    return (f"only {who} reached {LEVEL}: transfer on {len(hit_t)} of {len(g)} seeds, "
+            f"scratch on {len(hit_s)} of {len(scratch)}")
 
 
 def _diff(iv: tuple[float, float, float] | None, digits: int) -> str:
@@ -535,8 +554,10 @@ def _diff(iv: tuple[float, float, float] | None, digits: int) -> str:
     return f"{format(iv[0], spec)} [{format(iv[1], spec)}, {format(iv[2], spec)}]"
 
 
-def _transfer_reading(res, lvl) -> str:
+def _transfer_reading(res, lvl, only: str | None = None) -> str:
     def side(iv, better_if_negative: bool, what: str) -> str:
+        if iv is None and what == "speed" and only:
+            return f"speed: transfer {'better' if only.startswith('only transfer') else 'worse'}"
         if iv is None:
             return f"{what}: too few seeds"
         _, lo, hi = iv

@@ -61,18 +61,24 @@ def zero_actor(learner: PTD) -> None:
 
 
 # ---------------------------------------------------------------- defaults
-def test_defaults_are_the_original_codes():
+def test_defaults_are_the_papers_rule_with_the_codes_numbers_batched_for_two_cores():
     s = PTDSettings()
     assert s.optimizer == "adam"
-    assert (s.actor_lr, s.critic_lr, s.weight_decay) == (1e-4, 1e-3, 1e-5)
-    assert s.actor_rows == "positive"  # every δ > 0 row, explored or not
+    assert (s.critic_lr, s.weight_decay) == (1e-3, 1e-5)  # the code's
+    assert s.actor_rows == "explored_positive"  # the paper's: toward the explored action
     assert s.noise_std == pytest.approx(0.3)  # 0.15 x range in normalised units (x 2)
     assert s.noise_truncation == 3.0
-    assert (s.buffer_size, s.gamma, s.target_update) == (20_000, 0.95, 500)
+    assert (s.buffer_size, s.gamma) == (20_000, 0.95)
     assert s.scale == pytest.approx(0.05)  # rewards x (1 - γ)
     assert (s.epsilon_start, s.epsilon_end, s.epsilon_anneal_samples) == (0.2, 0.1, 100_000)
-    # replayed as the code: batch_size / samples_per_update = 32 / 8, each sample ~4 times
-    assert s.batch_size / s.samples_per_update == 4
+    # batched: 256 per 16 new samples (each replayed ~16 times; the code 32 per 8), the
+    # target every 50 updates (code 500), actor lr 3e-4 (code 1e-4)
+    assert (s.batch_size, s.samples_per_update, s.target_update, s.actor_lr) == (
+        256, 16, 50, 3e-4)
+    # and the code's own numbers are settings, not a fork
+    code = PTDSettings(batch_size=32, samples_per_update=8, target_update=500,
+                       actor_lr=1e-4, actor_rows="positive")
+    assert code.batch_size / code.samples_per_update == 4
 
 
 # ---------------------------------------------------------------- one update, by hand
@@ -415,7 +421,7 @@ def test_checkpoint_round_trip_restores_an_identical_learner(optimizer):
 
 # ---------------------------------------------------------------- a tiny real run
 def test_tiny_run_on_flat_learns_something_finite():
-    ptd = make(num_envs=4, learning_starts=32, steps_per_iterate=16)
+    ptd = make(num_envs=4, learning_starts=32, steps_per_iterate=16, batch_size=32)
     before = params(ptd)
     norm0 = ptd.policy.norm.mean.clone()
     metrics = {}

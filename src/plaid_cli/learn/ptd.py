@@ -1,9 +1,9 @@
 """PTD: the paper's Positive-Temporal-Difference actor-critic (CACLA, Van Hasselt 2012).
 
 Reads top to bottom like the paper's method section (section 3.1, "Reinforcement
-Learning": "we use the PTD update proposed by vanHasselt2012") with the numbers of the
-paper's original code (its Theano learner, RL-Framework; the paper gives few); every
-default is the original code's unless said:
+Learning": "we use the PTD update proposed by vanHasselt2012"). The update rule is the
+paper's; the numbers are those of its original code (its Theano learner, RL-Framework;
+the paper gives few) except where batching for two cores needed others, said below:
 
 - *collection*: every env of the batched biped acts each step; with probability ε per env
   per step the action is exploratory, the mean plus Gaussian noise of a fixed,
@@ -11,20 +11,30 @@ default is the original code's unless said:
   the code; the paper's 0.1 x range is 0.2; truncated at ``noise_truncation`` = 3 σ),
   otherwise the mean itself. ε anneals linearly 0.2 -> 0.1 (paper).
 - *replay*: transitions (obs, action, reward, next obs, terminal flag, exploratory flag)
-  go into a preallocated ring buffer (20,000). A time-limit truncation is not terminal:
-  its next obs is the episode's final observation, and the critic bootstraps through it.
+  go into a preallocated ring buffer (20,000, code). A time-limit truncation is not
+  terminal: its next obs is the episode's final observation, and the critic bootstraps
+  through it.
 - *updates*: one minibatch of ``batch_size`` per ``samples_per_update`` new samples,
-  drawn uniformly from the buffer (code: 32 per 8, so each sample is replayed 4 times on
-  average). They run in a block after each ``steps_per_iterate`` collection steps, on
-  ``update_threads`` threads (collection and updates each use both cores). Optimiser Adam
-  (code; the paper's SGD with momentum is ``optimizer: sgd``), actor lr 1e-4, critic lr
-  1e-3, L2 1e-5. Critic: TD(0) regression toward ``y = r * reward_scale + γ V'(s')
-  (1 - done)`` (reward scale 1 - γ) with a target critic ``V'`` copied every 500 updates.
-  Actor: with ``δ = y - V(s)``, regress the mean toward the stored action on the samples
-  with δ > 0 (advantage = 1[δ > 0], the paper's PTD). ``actor_rows: positive`` (code)
-  uses every δ > 0 row (a non-explored row's action is the mean it was collected with);
-  ``explored_positive`` only the explored ones (CACLA's "nothing to learn from the
-  mean").
+  drawn uniformly from the buffer. They run in a block after each ``steps_per_iterate``
+  collection steps, on ``update_threads`` threads (collection and updates each use both
+  cores). Optimiser Adam (code; the paper's SGD with momentum is ``optimizer: sgd``),
+  critic lr 1e-3, L2 1e-5 (code). Critic: TD(0) regression toward ``y = r * reward_scale
+  + γ V'(s') (1 - done)`` (reward scale 1 - γ, code) with a target critic ``V'`` copied
+  every ``target_update`` updates. Actor: with ``δ = y - V(s)``, regress the mean toward
+  the stored action on the samples with δ > 0 (advantage = 1[δ > 0], the paper's PTD).
+  ``actor_rows: explored_positive`` (default) uses the explored δ > 0 rows, the paper's
+  "toward the explored action"; ``positive`` every δ > 0 row (a non-explored row's action
+  is the mean it was collected with, so those rows pull the mean back toward the older
+  policies in the buffer).
+- *batching* (plaid's, not the code's): minibatches of 256 per 16 new samples (each
+  sample replayed 16 times on average; the code: 32 per 8, 4 times), the target copied
+  every 50 updates (code: 500) and actor lr 3e-4 (code: 1e-4). On flat ground, same seed:
+  with the code's 32 / 8 / 500 / 1e-4 and every δ > 0 row the walker still fell within
+  3.3-4.5 s after 500k samples; with these and the explored rows it stayed up for 18 of
+  20 s after 150k (README, ``benchmarks/time_to_walk.py``). Neither change alone did.
+  The code's numbers stay settable:
+  ``batch_size=32 samples_per_update=8 target_update=500 actor_lr=1e-4
+  actor_rows=positive``.
 """
 
 from __future__ import annotations
@@ -51,13 +61,14 @@ class PTDSettings(LearnerSettings):
         32, ge=1, description="env steps (of all envs) collected before a block of updates"
     )
     buffer_size: int = Field(20_000, ge=1, description="replay capacity, samples (code)")
-    batch_size: int = Field(32, ge=1, description="samples per minibatch update (code)")
-    samples_per_update: int = Field(8, ge=1, description="new samples per update (code)")
+    batch_size: int = Field(256, ge=1, description="samples per minibatch update (code: 32)")
+    samples_per_update: int = Field(16, ge=1, description="new samples per update (code: 8)")
     learning_starts: int = Field(
         1_000, ge=0, description="samples in the buffer before updates begin (not in paper)"
     )
-    target_update: int = Field(500, ge=1, description="updates between target copies (code)")
-    actor_lr: float = Field(1e-4, gt=0, description="actor learning rate (code)")
+    target_update: int = Field(
+        50, ge=1, description="updates between target copies (code: 500)")
+    actor_lr: float = Field(3e-4, gt=0, description="actor learning rate (code: 1e-4)")
     critic_lr: float = Field(1e-3, gt=0, description="critic learning rate (code)")
     weight_decay: float = Field(1e-5, ge=0, description="L2 weight decay (code)")
     optimizer: Literal["sgd", "adam"] = Field(
@@ -65,9 +76,9 @@ class PTDSettings(LearnerSettings):
     )
     momentum: float = Field(0.9, ge=0, lt=1, description="SGD momentum (paper; sgd only)")
     actor_rows: Literal["positive", "explored_positive"] = Field(
-        "positive",
-        description="rows the actor regresses on: every δ > 0 row (code) or only the "
-        "explored δ > 0 rows (CACLA's rule)",
+        "explored_positive",
+        description="rows the actor regresses on: the explored δ > 0 rows (the paper's and "
+        "CACLA's rule) or every δ > 0 row (the code's reading)",
     )
     reward_scale: float | None = Field(
         None, gt=0, description="reward multiplier; None = 1 - gamma (code)"

@@ -75,10 +75,9 @@ def test_defaults_are_the_papers_rule_with_the_codes_numbers_batched_for_two_cor
     # target every 50 updates (code 500), actor lr 3e-4 (code 1e-4)
     assert (s.batch_size, s.samples_per_update, s.target_update, s.actor_lr) == (
         256, 16, 50, 3e-4)
-    # and the code's own numbers are settings, not a fork
-    code = PTDSettings(batch_size=32, samples_per_update=8, target_update=500,
-                       actor_lr=1e-4, actor_rows="positive")
-    assert code.batch_size / code.samples_per_update == 4
+    # and the code's own numbers are settings, not a fork (validation would raise)
+    PTDSettings(batch_size=32, samples_per_update=8, target_update=500, actor_lr=1e-4,
+                actor_rows="positive")
 
 
 # ---------------------------------------------------------------- one update, by hand

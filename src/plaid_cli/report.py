@@ -524,27 +524,26 @@ def _transfer_table(runs: list[RunSummary]) -> list[str]:
             hit_t = [s.to_level for s in g if s.to_level is not None]
             hit_s = [s.to_level for s in scratch if s.to_level is not None]
             lvl = welch_interval(hit_t, hit_s)
-            speed_cell, only = _diff(lvl, 0), _only_one_reached(g, hit_t, scratch, hit_s)
+            only = _only_one_reached(len(g), len(hit_t), len(scratch), len(hit_s))
+            speed_cell = _diff(lvl, 0)
             if lvl is None and only:
-                speed_cell = f"— ({only})"
+                speed_cell = (f"— (only {only} reached {LEVEL}: transfer on {len(hit_t)} of "
+                              f"{len(g)} seeds, scratch on {len(hit_s)} of {len(scratch)})")
             lines.append(f"| {t} | {method}: {sid} | {against} | {_diff(res, 3)} | "
                          f"{speed_cell} | {_transfer_reading(res, lvl, only)} |")
     return lines
 
 
-def _only_one_reached(g: list, hit_t: list, scratch: list, hit_s: list) -> str | None:
-    """When one side reached the level on at least 2 seeds and the other on none of at
-    least 2, that result in words (a difference in samples cannot be taken); else None."""
-    if len(g) < 2 or len(scratch) < 2:
+def _only_one_reached(n_t: int, hits_t: int, n_s: int, hits_s: int) -> str | None:
+    """"transfer" or "scratch" when that side reached the level on at least 2 seeds and the
+    other on none of at least 2 (a difference in samples cannot be taken); else None."""
+    if n_t < 2 or n_s < 2:
         return None
-    if len(hit_t) >= 2 and not hit_s:
-        who = "transfer"
-    elif len(hit_s) >= 2 and not hit_t:
-        who = "scratch"
-    else:
-        return None
-    return (f"only {who} reached {LEVEL}: transfer on {len(hit_t)} of {len(g)} seeds, "
-            f"scratch on {len(hit_s)} of {len(scratch)}")
+    if hits_t >= 2 and not hits_s:
+        return "transfer"
+    if hits_s >= 2 and not hits_t:
+        return "scratch"
+    return None
 
 
 def _diff(iv: tuple[float, float, float] | None, digits: int) -> str:
@@ -557,7 +556,7 @@ def _diff(iv: tuple[float, float, float] | None, digits: int) -> str:
 def _transfer_reading(res, lvl, only: str | None = None) -> str:
     def side(iv, better_if_negative: bool, what: str) -> str:
         if iv is None and what == "speed" and only:
-            return f"speed: transfer {'better' if only.startswith('only transfer') else 'worse'}"
+            return f"speed: transfer {'better' if only == 'transfer' else 'worse'}"
         if iv is None:
             return f"{what}: too few seeds"
         _, lo, hi = iv

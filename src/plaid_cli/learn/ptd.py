@@ -28,11 +28,10 @@ the paper gives few) except where batching for two cores needed others, said bel
   policies in the buffer).
 - *batching* (plaid's, not the code's): minibatches of 256 per 16 new samples (each
   sample replayed 16 times on average; the code: 32 per 8, 4 times), the target copied
-  every 50 updates (code: 500) and actor lr 3e-4 (code: 1e-4). On flat ground, same seed:
-  with the code's 32 / 8 / 500 / 1e-4 and every δ > 0 row the walker still fell within
-  3.3-4.5 s after 500k samples; with these and the explored rows it stayed up for 18 of
-  20 s after 150k (README, ``benchmarks/time_to_walk.py``). Either change alone: 3.2 s
-  after 200k (the batching) and 1.1 s after 100k (the explored rows).
+  every 50 updates (code: 500) and actor lr 3e-4 (code: 1e-4). On flat ground
+  (``benchmarks/time_to_walk.py``, figures in the README): with the code's 32 / 8 / 500 /
+  1e-4 and every δ > 0 row the walker still fell within 3.3-4.5 s after 500k samples;
+  with these and the explored rows it walks after 155k-173k samples (seeds 0 and 1).
   The code's numbers stay settable:
   ``batch_size=32 samples_per_update=8 target_update=500 actor_lr=1e-4
   actor_rows=positive``.

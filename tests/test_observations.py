@@ -86,6 +86,24 @@ def test_terrain_features_on_a_hand_made_layout():
         env.root_z[0] + biped.PELVIS_Z0, abs=1e-5)
 
 
+def test_ground_heights_of_each_row_and_of_one_shared_profile():
+    # three rows with different profiles, sampled beyond both ends of the grid as well
+    # (the far edge is approached to within 1e-6 of a cell, hence the tolerance)
+    rng = np.random.default_rng(3)
+    k = 40
+    heights = rng.uniform(-1.0, 1.0, (3, k))
+    xs = np.array([[-5.0, 0.0, 0.05, 1.3], [0.77, 1.9, 3.8, 9.0], [2.2, 2.25, -0.1, 0.1]])
+    got = obs_mod.ground_heights(heights, 0.0, 0.1, xs)
+    grid = np.arange(k) * 0.1
+    for r in range(3):
+        np.testing.assert_allclose(got[r], np.interp(xs[r], grid, heights[r]), atol=1e-5)
+    # a broadcast view of one profile (strides 0 across rows) is the same profile per row
+    shared = np.broadcast_to(heights[1], (3, k))
+    np.testing.assert_array_equal(obs_mod.ground_heights(shared, 0.0, 0.1, xs),
+                                  obs_mod.ground_heights(np.repeat(heights[1:2], 3, 0), 0.0,
+                                                         0.1, xs))
+
+
 def test_values_are_clipped_into_their_bounds():
     env = VecBiped(1, "flat", seed=0)
     env.heights[0] = np.where(terrain_mod.GRID > 1.0, 10.0, 0.0)  # a 10 m wall ahead

@@ -330,3 +330,15 @@ def test_character_at_interpolates_each_table(character: ReferenceCharacter, key
         expected = (1.0 - wk) * table[i0] + wk * table[i1]
         assert value.shape == p.shape + table.shape[1:]
         np.testing.assert_array_equal(value, expected)
+
+
+def test_sampling_one_time_leaves_the_clip_as_it_was(walk: Clip) -> None:
+    # a 0-d time takes the scalar path of the curve's segment lookup; the clip's own
+    # knot tables must not be scaled in place by it
+    first = walk.sample(np.array(0.3))
+    again = walk.sample(np.array(0.3))
+    many = walk.sample(np.linspace(0.0, walk.duration, 7))
+    np.testing.assert_array_equal(first.joints, again.joints)
+    np.testing.assert_array_equal(first.joint_vel, again.joint_vel)
+    np.testing.assert_array_equal(walk.sample(np.linspace(0.0, walk.duration, 7)).joint_vel,
+                                  many.joint_vel)

@@ -195,3 +195,17 @@ def test_every_reset_leaves_the_new_terrain_in_the_model(task, monkeypatch):
         assert model.geom_pos[model.geom("terrain").id, 2] == geom_z
     # flat ground is written once; random gaps at every reset
     assert len(applied) == (2 if task == "flat" else 2 + 4)
+
+
+def test_index_runs_become_slices_and_blocks_index_both_ways():
+    from plaid_cli.sim.vec import _cells, _span
+
+    assert _span(np.array([3, 4, 5])) == slice(3, 6)
+    for scattered in ([2, 4], [5, 4, 3], []):
+        np.testing.assert_array_equal(_span(np.array(scattered, dtype=int)), scattered)
+    a, b = np.zeros((4, 6)), np.zeros((4, 6))
+    rows = np.array([0, 2])
+    a[_cells(rows, _span(np.array([1, 2, 3])))] = [[1, 2, 3], [4, 5, 6]]
+    b[_cells(rows, np.array([1, 2, 3]))] = [[1, 2, 3], [4, 5, 6]]
+    np.testing.assert_array_equal(a, b)
+    assert a[2, 3] == 6 and a[1].sum() == 0

@@ -122,11 +122,21 @@ def ground_heights(heights: np.ndarray, x_min: float, dx: float, xs: np.ndarray)
     ``x_min + dx * k``; a broadcast view of one profile works too). Linear along x: the
     same surface MuJoCo's heightfield has; x outside the grid takes the edge value."""
     n, k = heights.shape
-    u = np.clip((xs - x_min) / dx, 0.0, k - 1.000001)
+    # maximum then minimum: np.clip, without its Python wrapper (this runs every step)
+    u = np.minimum(np.maximum((xs - x_min) / dx, 0.0), k - 1.000001)
     i = u.astype(np.intp)
     f = u - i
-    rows = np.arange(n)[:, None]
-    return heights[rows, i] * (1.0 - f) + heights[rows, i + 1] * f
+    if heights.strides[0] == 0:  # one profile for every row
+        flat = heights[0]
+    else:  # index each row's profile in the flattened (N * K) array
+        flat = np.ascontiguousarray(heights).reshape(-1)
+        i += np.arange(0, n * k, k)[:, None]
+    return flat.take(i) * (1.0 - f) + flat.take(i + 1) * f
+
+
+#: where the terrain features sample the ground, relative to the pelvis: under it (0),
+#: then at the observation's offsets
+_GROUND_POINTS = np.concatenate([[0.0], TERRAIN_OFFSETS])
 
 
 def terrain_features(
@@ -134,6 +144,6 @@ def terrain_features(
     offsets: np.ndarray = TERRAIN_OFFSETS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(ground under each root (N,), ground at ``root_x + offsets`` relative to it (N, M))."""
-    xs = np.concatenate([root_x[:, None], root_x[:, None] + offsets[None, :]], axis=1)
-    h = ground_heights(heights, x_min, dx, xs)
+    points = _GROUND_POINTS if offsets is TERRAIN_OFFSETS else np.concatenate([[0.0], offsets])
+    h = ground_heights(heights, x_min, dx, root_x[:, None] + points)
     return h[:, 0], h[:, 1:] - h[:, :1]

@@ -70,29 +70,37 @@ class _Cubic:
             self.p0, self.p1 = p[:-1], p[1:]
             self.m0, self.m1 = tangent[:-1], tangent[1:]
 
+        # p0, m0, p1, m1 of every segment side by side, for one gather per call
+        self._knots = np.stack([self.p0, self.m0, self.p1, self.m1], axis=1)
+
     def __call__(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Values and time derivatives at ``tau`` (any shape, inside one period / the span)."""
+        tau = np.asarray(tau, dtype=np.float64)
         seg = np.searchsorted(self.start, tau, side="right") - 1
-        seg = np.clip(seg, 0, len(self.start) - 1)
+        seg = np.minimum(np.maximum(seg, 0), len(self.start) - 1)
         h = self.h[seg]
-        s = np.clip((tau - self.start[seg]) / h, 0.0, 1.0)[..., None]
+        s = np.minimum(np.maximum((tau - self.start[seg]) / h, 0.0), 1.0)[..., None]
         h = h[..., None]
-        s2, s3 = s * s, s * s * s
-        p0, p1 = self.p0[seg], self.p1[seg]
-        m0, m1 = self.m0[seg] * h, self.m1[seg] * h
-        value = (
-            (2 * s3 - 3 * s2 + 1) * p0
-            + (s3 - 2 * s2 + s) * m0
-            + (-2 * s3 + 3 * s2) * p1
-            + (s3 - s2) * m1
-        )
-        slope = (
-            (6 * s2 - 6 * s) * p0
-            + (3 * s2 - 4 * s + 1) * m0
-            + (-6 * s2 + 6 * s) * p1
-            + (3 * s2 - 2 * s) * m1
-        ) / h
-        return value, slope
+        s2 = s * s
+        s3 = s2 * s
+        # the Hermite basis (value, then slope x h) as c3 s^3 + c2 s^2 + c1 s + c0, summed
+        # in that order: each is the textbook polynomial to the last bit
+        basis = ((_HERMITE[0] * s3 + _HERMITE[1] * s2) + _HERMITE[2] * s) + _HERMITE[3]
+        g = self._knots.take(seg, axis=0)  # (..., 4, C): p0, m0, p1, m1; a copy, always
+        g[..., 1::2, :] *= h[..., None]
+        lead = basis.shape[:-1]
+        both = np.add.reduce(basis.reshape(lead + (2, 4, 1)) * g[..., None, :, :], axis=-2)
+        return both[..., 0, :], both[..., 1, :] / h
+
+
+#: coefficients of s^3, s^2, s, 1 of the cubic Hermite basis functions for p0, m0, p1, m1
+#: (value), then of their derivatives in s (slope x h)
+_HERMITE = np.array([
+    [2.0, 1.0, -2.0, 1.0, 0.0, 0.0, 0.0, 0.0],
+    [-3.0, -2.0, 3.0, -1.0, 6.0, 3.0, -6.0, 3.0],
+    [0.0, 1.0, 0.0, 0.0, -6.0, -4.0, 6.0, -2.0],
+    [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+])
 
 
 @dataclass(frozen=True)
@@ -200,17 +208,18 @@ class Clip:
         """
         t = np.asarray(t, dtype=np.float64)
         T = self.duration
-        if self.loop:
+        if self.loop:  # always moving
             tau = np.mod(t, T)
-            moving = np.ones(t.shape, dtype=bool)
             trend_t = t
+            value, slope = self._curve(tau)
+            speed = self.forward_speed
         else:
             tau = np.clip(t, 0.0, T)
             moving = (t >= 0.0) & (t <= T)
             trend_t = tau
-        value, slope = self._curve(tau)
-        slope = np.where(moving[..., None], slope, 0.0)
-        speed = np.where(moving, self.forward_speed, 0.0)
+            value, slope = self._curve(tau)
+            slope = np.where(moving[..., None], slope, 0.0)
+            speed = np.where(moving, self.forward_speed, 0.0)
         return ClipSample(
             joints=value[..., :N_JOINTS],
             joint_vel=slope[..., :N_JOINTS],
@@ -495,26 +504,36 @@ class ReferenceCharacter:
         phase's shape followed by the table's trailing shape.
         """
         p = np.asarray(phase, dtype=np.float64)
-        if self.clip.loop:
-            x = np.mod(p, 1.0) * self.grid
-            i0 = np.floor(x).astype(np.int64) % self.grid
-            i1 = (i0 + 1) % self.grid
-            w = x - np.floor(x)
-        else:
-            x = np.clip(p, 0.0, 1.0) * self.grid
-            i0 = np.minimum(np.floor(x).astype(np.int64), self.grid - 1)
-            i1 = i0 + 1
-            w = x - i0
         keys = tuple(keys or self.tables)
-        stacked, cuts = self._stacked(keys)
-        wk = w[..., None]
-        # one gather for all keys: the same elementwise arithmetic as key by key
-        flat = (1.0 - wk) * stacked[i0] + wk * stacked[i1]
+        flat, cuts = self.at_stacked(p, keys)
         lead = p.shape
         out = {}
         for key, (a, b) in zip(keys, cuts):
             out[key] = flat[..., a:b].reshape(lead + self.tables[key].shape[1:])
         return out
+
+    def at_stacked(
+        self, phase: np.ndarray, keys: tuple[str, ...]
+    ) -> tuple[np.ndarray, list[tuple[int, int]]]:
+        """The tables of ``keys`` at ``phase`` side by side, (*phase.shape, D), and each
+        key's columns (flattened trailing shape): :meth:`at` without the dict, for the
+        env's per-step reward."""
+        p = np.asarray(phase, dtype=np.float64)
+        if self.clip.loop:
+            x = np.mod(p, 1.0) * self.grid
+            fl = np.floor(x)
+            i0 = fl.astype(np.int64) % self.grid
+            i1 = (i0 + 1) % self.grid
+            w = x - fl
+        else:
+            x = np.clip(p, 0.0, 1.0) * self.grid
+            i0 = np.minimum(np.floor(x).astype(np.int64), self.grid - 1)
+            i1 = i0 + 1
+            w = x - i0
+        stacked, cuts = self._stacked(keys)
+        wk = w[..., None]
+        # one gather for all keys: the same elementwise arithmetic as key by key
+        return (1.0 - wk) * stacked[i0] + wk * stacked[i1], cuts
 
     def _stacked(self, keys: tuple[str, ...]) -> tuple[np.ndarray, list[tuple[int, int]]]:
         """The tables of keys side by side as one (G, D) array, and each key's columns."""

@@ -103,13 +103,13 @@ def make_reward_config(preset: str = "paper", **overrides) -> RewardConfig:
 class RewardInputs:
     """What the reward needs for N envs at one control step (all numpy, leading axis N).
 
-    pitch/joints/joint_vel are the simulated character's, ref_* the reference clip's at
-    the same phase; positions of the end effectors are relative to the pelvis.
+    ``pose`` is the simulated character's root pitch followed by its joint angles in
+    :data:`JOINTS` order (N, 12), ``pose_vel`` their rates; ``ref_*`` are the reference
+    clip's at the same phase. Positions of the end effectors are relative to the pelvis.
     """
 
     __slots__ = (
-        "pitch", "joints", "pitch_vel", "joint_vel", "ref_pitch", "ref_joints",
-        "ref_pitch_vel", "ref_joint_vel", "com_vel", "ref_com_vel", "torque",
+        "pose", "ref_pose", "pose_vel", "ref_pose_vel", "com_vel", "ref_com_vel", "torque",
         "root_height", "ref_root_height", "feet", "ref_feet",
     )
 
@@ -118,16 +118,19 @@ class RewardInputs:
             setattr(self, k, kw.get(k))
 
 
-def compute(cfg: RewardConfig, x: RewardInputs) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Total reward (N,) and the named terms (each (N,) in [0, 1])."""
-    weights = cfg.resolved_weights()
+def compute(
+    cfg: RewardConfig, x: RewardInputs, weights: dict[str, float] | None = None
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Total reward (N,) and the named terms (each (N,) in [0, 1]).
+
+    ``weights`` is ``cfg.resolved_weights()``, for a caller that computes it once.
+    """
+    weights = cfg.resolved_weights() if weights is None else weights
     terms: dict[str, np.ndarray] = {}
     # pose and joint-velocity errors include the root pitch as joint 0, as the original code
-    dq = np.concatenate([(x.pitch - x.ref_pitch)[:, None], x.joints - x.ref_joints], axis=1)
+    dq = x.pose - x.ref_pose
     pose_err = (dq * dq) @ POSE_WEIGHTS
-    dw = np.concatenate(
-        [(x.pitch_vel - x.ref_pitch_vel)[:, None], x.joint_vel - x.ref_joint_vel], axis=1
-    )
+    dw = x.pose_vel - x.ref_pose_vel
     vel_err = (dw * dw) @ POSE_WEIGHTS
     terms["pose"] = np.exp(-cfg.pose_scale * pose_err)
     if cfg.preset == "paper":
@@ -135,7 +138,9 @@ def compute(cfg: RewardConfig, x: RewardInputs) -> tuple[np.ndarray, dict[str, n
         terms["velocity"] = np.exp(-cfg.velocity_scale * dv * dv)
         terms["joint_velocity"] = np.exp(-cfg.joint_velocity_scale * vel_err)
         tau = x.torque / TORQUE_LIMIT
-        terms["torque"] = np.exp(-cfg.torque_scale * np.mean(tau * tau, axis=1))
+        # the mean over joints, as add.reduce and a division (np.mean's own arithmetic)
+        terms["torque"] = np.exp(-cfg.torque_scale * (np.add.reduce(tau * tau, axis=1)
+                                                      / tau.shape[1]))
     else:
         terms["joint_velocity"] = np.exp(-cfg.terrainrl_joint_velocity_scale * vel_err)
         d_ee = x.feet - x.ref_feet  # (N, 2 feet, 2 coords)

@@ -35,6 +35,18 @@ MAX_QVEL = 100.0
 TERRAIN_END_MARGIN = 5.0
 
 
+def _finalize(feats: np.ndarray) -> np.ndarray:
+    """The observation as the policy gets it: float32, each entry clipped into its bounds
+    (``observations.LOW`` / ``HIGH``); NaN and inf (an exploded simulation, terminated)
+    become finite first. ``feats`` is overwritten."""
+    if not np.isfinite(feats).all():
+        np.nan_to_num(feats, copy=False)
+    out = np.empty(feats.shape, dtype=np.float32)
+    # maximum then minimum is np.clip on finite numbers, without its Python wrapper
+    np.minimum(np.maximum(feats, obs_mod.LOW, out=feats), obs_mod.HIGH, out=out)
+    return out
+
+
 @dataclass
 class StepResult:
     """One control step of N envs. ``final_obs`` rows are valid where ``done``."""
@@ -53,6 +65,20 @@ class StepResult:
     @property
     def done(self) -> np.ndarray:
         return self.terminated | self.truncated
+
+
+def _span(idx) -> slice | np.ndarray:
+    """An ascending run of consecutive indices as a slice (basic indexing gives views, not
+    copies), any other index array unchanged."""
+    idx = np.asarray(idx)
+    if idx.ndim == 1 and idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
+def _cells(rows: np.ndarray, cols: slice | np.ndarray):
+    """The index of the (rows x cols) block of a 2-D array, for reading or assigning."""
+    return (rows, cols) if isinstance(cols, slice) else np.ix_(rows, cols)
 
 
 def default_threads(num_envs: int) -> int:
@@ -118,9 +144,18 @@ class VecBiped:
 
         self.clip = walk_clip()
         self.ref = reference_character(self.clip)
-        self._ref_keys = ("joints", "joint_vel", "root_pitch", "root_vpitch")
+        # the reference's pose (root pitch, then the joints) and its rates come first, in
+        # the order of the simulated pose the reward compares them with
+        self._ref_keys = ("root_pitch", "joints", "root_vpitch", "joint_vel")
         if self.reward_cfg.preset == "terrainrl":
             self._ref_keys += ("end_effector", "com_vel", "root_z")
+        self._weights = self.reward_cfg.resolved_weights()
+        ids = self.ids
+        # index runs used at every step, as slices where they are consecutive
+        self._pose_q = _span(np.r_[ids.root_pitch, ids.joint_qpos])
+        self._pose_v = _span(np.r_[ids.root_vpitch, ids.joint_dof])
+        self._joint_q, self._joint_v = _span(ids.joint_qpos), _span(ids.joint_dof)
+        self._bodies, self._falls = _span(ids.body), _span(ids.fall_sensor)
         self.dt = 1.0 / biped.CONTROL_HZ
         self.action_low, self.action_high = biped.JOINT_LOW.copy(), biped.JOINT_HIGH.copy()
         self.obs_dim = obs_mod.OBS_DIM
@@ -174,7 +209,7 @@ class VecBiped:
         """New terrain and a clip-sampled initial state for the envs in ids."""
         b, q, v = self.batch, self._qpos, self._qvel
         b.reset(ids, stage=int(mujoco.mjtStage.mjSTAGE_NONE))
-        ji, jd = self.ids.joint_qpos, self.ids.joint_dof
+        ji, jd = self._joint_q, self._joint_v
         for i in ids:
             if i in self._pending:  # a task change asked for by set_task starts now
                 self.tasks[i] = self._pending.pop(i)
@@ -194,11 +229,11 @@ class VecBiped:
         q[ids, r.root_x] = 0.0
         q[ids, r.root_z] = s.root_z - biped.PELVIS_Z0  # flat start zone: ground at z = 0
         q[ids, r.root_pitch] = s.root_pitch
-        q[np.ix_(ids, ji)] = s.joints
+        q[_cells(ids, ji)] = s.joints
         v[ids, r.root_vx] = s.root_vx
         v[ids, r.root_vz] = s.root_vz
         v[ids, r.root_vpitch] = s.root_vpitch
-        v[np.ix_(ids, jd)] = s.joint_vel
+        v[_cells(ids, jd)] = s.joint_vel
         self._ctrl[ids] = np.clip(s.joints, self.action_low, self.action_high)
         b.forward(ids, stage=_VEL_STAGE)
         self.steps[ids] = 0
@@ -219,7 +254,9 @@ class VecBiped:
 
     def step(self, actions) -> StepResult:
         """Apply PD targets (N, 11) for one control step (1/30 s)."""
-        np.clip(self._check_action(actions), self.action_low, self.action_high, out=self._ctrl)
+        a = self._check_action(actions)  # finite, so maximum then minimum is np.clip
+        np.minimum(np.maximum(a, self.action_low, out=self._ctrl), self.action_high,
+                   out=self._ctrl)
         return self._finish(self._physics())
 
     def _physics(self) -> np.ndarray:
@@ -233,13 +270,13 @@ class VecBiped:
     def _finish(self, failed: np.ndarray) -> StepResult:
         self.steps += 1
 
-        body_vel = self._body_velocities()
         phase = self.clip.phase(self.clip_time())  # shared by the observation and reward
-        obs = self.observe(body_vel=body_vel, phase=phase)
+        feats, body_vel = self._features(phase=phase)
         q, v = self._qpos, self._qvel
         unstable = failed | ~np.isfinite(q).all(1) | ~(np.abs(v) < MAX_QVEL).all(1)
-        fall = (self._sensor[:, self.ids.fall_sensor] > 0).any(1) & ~unstable
+        fall = (self._sensor[:, self._falls] > 0).any(1) & ~unstable
         reward, terms = self._reward(body_vel, phase)
+        obs = _finalize(feats)
         terminated = fall | unstable
         reward = np.where(terminated, 0.0, reward)
         self.ep_return += reward
@@ -284,7 +321,7 @@ class VecBiped:
         (the torso's, for every body of this single tree): v_p = v + w x (p - c). The
         model is planar (w = (0, w_y, 0)), so w x r = (w_y r_z, 0, -w_y r_x).
         """
-        bi = self.ids.body
+        bi = self._bodies
         cv = self._cvel[rows][:, bi]
         r = self._xipos[rows][:, bi] - self._subtree_com[rows][:, 1:2]
         wy = cv[..., 1]
@@ -293,66 +330,66 @@ class VecBiped:
         out[..., 1] = cv[..., 5] - wy * r[..., 0]
         return out
 
-    def observe(
-        self, rows=None, body_vel: np.ndarray | None = None, phase: np.ndarray | None = None
-    ) -> np.ndarray:
+    def observe(self, rows=None, phase: np.ndarray | None = None) -> np.ndarray:
         """The full observation (n, OBS_DIM) of the envs in rows (default all), float32:
-        every feature group, in GROUP_ORDER (layout: ``observations.py``). ``body_vel``
-        and ``phase`` (clip phases of those rows) skip recomputing what the caller has."""
+        every feature group, in GROUP_ORDER (layout: ``observations.py``). ``phase`` (the
+        clip phases of those rows) skips recomputing it."""
+        return _finalize(self._features(rows, phase)[0])
+
+    def _features(self, rows=None, phase: np.ndarray | None = None):
+        """The observation of rows before its clipping (float64), and the body velocities
+        (n, 12, 2) in it, which the reward uses as well."""
         r = slice(None) if rows is None else rows
+        ids = self.ids
         q = self._qpos[r]
         n = q.shape[0]
-        root_x = q[:, self.ids.root_x]
-        pelvis_z = q[:, self.ids.root_z] + biped.PELVIS_Z0
-        heights = self.heights[r]
-        pos = self._xipos[r][:, self.ids.body][..., [0, 2]]
-        pos[..., 0] -= root_x[:, None]
-        pos[..., 1] -= pelvis_z[:, None]
-        vel = self._body_velocities(r) if body_vel is None else body_vel
+        pelvis = q[:, [ids.root_x, ids.root_z]]  # (n, 2): x, and z made a height
+        pelvis[:, 1] += biped.PELVIS_Z0
+        root_x, pelvis_z = pelvis[:, 0], pelvis[:, 1]
+        # x and z of each body's centre of mass, relative to the pelvis
+        pos = self._xipos[r][:, self._bodies, ::2] - pelvis[:, None, :]
+        vel = self._body_velocities(r)
         if phase is None:
             phase = self.clip.phase(self.clip_time()[r])
         ph = 2.0 * np.pi * phase
+        under, ahead = obs_mod.terrain_features(
+            self.heights[r], terrain_mod.X_MIN, terrain_mod.DX, root_x)
         out = np.empty((n, obs_mod.OBS_DIM))
-        under, ahead = obs_mod.terrain_features(heights, terrain_mod.X_MIN, terrain_mod.DX, root_x)
         at, sl = obs_mod.INDEX, obs_mod.SLICES
-        out[:, at["root_height"]] = pelvis_z - under
+        np.subtract(pelvis_z, under, out=out[:, at["root_height"]])
         out[:, sl["body_pos"]] = pos.reshape(n, -1)
         out[:, sl["body_vel"]] = vel.reshape(n, -1)
-        out[:, at["phase.sin"]] = np.sin(ph)
-        out[:, at["phase.cos"]] = np.cos(ph)
+        np.sin(ph, out=out[:, at["phase.sin"]])
+        np.cos(ph, out=out[:, at["phase.cos"]])
         out[:, sl["terrain"]] = ahead
-        if not np.isfinite(out).all():  # an exploded simulation; it is terminated
-            np.nan_to_num(out, copy=False)
-        np.clip(out, obs_mod.LOW, obs_mod.HIGH, out=out)
-        return out.astype(np.float32)
+        return out, vel
 
     # ----------------------------------------------------------------- reward
     def _reward(
         self, bvel: np.ndarray, phase: np.ndarray
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         q, v, ids = self._qpos, self._qvel, self.ids
-        ji, jd = ids.joint_qpos, ids.joint_dof
-        r = self.ref.at(phase, self._ref_keys)
+        ref, cuts = self.ref.at_stacked(phase, self._ref_keys)
         com_vel = self._com_weights @ bvel  # (n, 2): mass-weighted mean of body velocities
+        # the stacked reference starts with pitch + joints (12), then their rates (12)
         x = rewards.RewardInputs(
-            pitch=q[:, ids.root_pitch], joints=q[:, ji], pitch_vel=v[:, ids.root_vpitch],
-            joint_vel=v[:, jd],
-            ref_pitch=r["root_pitch"], ref_joints=r["joints"],
-            ref_pitch_vel=r["root_vpitch"], ref_joint_vel=r["joint_vel"],
+            pose=q[:, self._pose_q], pose_vel=v[:, self._pose_v],
+            ref_pose=ref[:, :cuts[1][1]], ref_pose_vel=ref[:, cuts[2][0]:cuts[3][1]],
             com_vel=com_vel, torque=self._force,
         )
         if self.reward_cfg.preset == "terrainrl":
-            x.ref_com_vel = r["com_vel"]
+            (e0, e1), (c0, c1), (z0, z1) = cuts[4:7]
+            x.ref_com_vel = ref[:, c0:c1]
             root_x, pelvis_z = q[:, ids.root_x], q[:, ids.root_z] + biped.PELVIS_Z0
             pelvis = np.stack([root_x, pelvis_z], axis=1)
             # foot frame origins (the ankles) relative to the pelvis, as the reference's
             x.feet = self._xpos[:, ids.feet][..., [0, 2]] - pelvis[:, None, :]
-            x.ref_feet = r["end_effector"]
+            x.ref_feet = ref[:, e0:e1].reshape(-1, len(ids.feet), 2)
             under = obs_mod.ground_heights(
                 self.heights, terrain_mod.X_MIN, terrain_mod.DX, root_x[:, None])[:, 0]
             x.root_height = pelvis_z - under
-            x.ref_root_height = r["root_z"]
-        return rewards.compute(self.reward_cfg, x)
+            x.ref_root_height = ref[:, z0]
+        return rewards.compute(self.reward_cfg, x, self._weights)
 
     # ------------------------------------------------------------------ state
     # Read-only copies of the simulated state, for callers outside the env (evaluation,

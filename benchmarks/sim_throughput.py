@@ -5,15 +5,17 @@
     length so that both see the same mix of standing and falling states;
 (b) the training pipeline: ``VecBiped.step`` (observations, reward terms, termination,
     auto-resets with new terrains) plus one batched forward of a 512x256 MLP policy;
+(b0) the env pipeline alone: ``VecBiped.step`` on actions drawn before the clock starts
+    (the same squashed noise around the mid pose as (b)'s, without the network);
 (a2) the same physics as (b), replayed: ``mujoco.batch`` alone redoes the PD targets
     (b) applied at every step and restarts its episodes from the states (b) restarted
     them from (``common.PhysicsRecorder`` / ``replay``; flat ground only), so (a2) and
     (b) simulate the same states; (a)'s constant targets give other states (standing
-    or lying), which cost differently;
+    or lying), which cost differently; (a0) is the same replay of (b0)'s physics;
 (c) the Gymnasium env stepped one at a time (``gym.make``), random actions.
 
 Control steps/s for each (one control step = 1/30 s of simulated time = 20 physics
-steps) and the ratios (b)/(a) and (b)/(a2). Usage:
+steps) and the ratios (b)/(a), (b)/(a2) and (b0)/(a0). Usage:
 
     python benchmarks/sim_throughput.py [--task flat] [--envs 8 16 32] [--seconds 5]
 """
@@ -48,21 +50,27 @@ def mlp(n_in: int, n_out: int) -> torch.nn.Module:
     )
 
 
-def pipeline(n: int, task: str, seconds: float) -> dict:
+def pipeline(n: int, task: str, seconds: float, policy: bool = True) -> dict:
+    """(b) with ``policy``, else (b0): the actions come from a pool drawn beforehand."""
     env = VecBiped(n, task, seed=0)
     rec = PhysicsRecorder(env)
-    policy = mlp(env.obs_dim, env.act_dim)
+    net = mlp(env.obs_dim, env.act_dim)
     mid = (env.action_low + env.action_high) / 2
     half = (env.action_high - env.action_low) / 2
     rng = np.random.default_rng(0)
+    pool = [mid + half * np.tanh(0.3 * rng.standard_normal((n, env.act_dim)))
+            for _ in range(64)]
     obs = env.reset_all()
     steps = episodes = ep_len = 0
     rec.start()
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        with torch.no_grad():
-            mean = policy(torch.from_numpy(obs)).numpy()
-        a = mid + half * np.tanh(mean + 0.3 * rng.standard_normal(mean.shape))
+        if policy:
+            with torch.no_grad():
+                mean = net(torch.from_numpy(obs)).numpy()
+            a = mid + half * np.tanh(mean + 0.3 * rng.standard_normal(mean.shape))
+        else:
+            a = pool[steps % len(pool)]
         r = env.step(a)
         obs = r.obs
         steps += 1
@@ -128,6 +136,8 @@ def main() -> None:
         pipe = pipeline(n, args.task, args.seconds)
         phys = physics_bound(n, args.task, args.seconds, pipe["mean_episode_length"])
         same = replay(pipe["recording"], args.task) if args.task == "flat" else None
+        env_only = pipeline(n, args.task, args.seconds, policy=False)
+        same0 = replay(env_only["recording"], args.task) if args.task == "flat" else None
         out["results"].append(
             {
                 "envs": n,
@@ -138,6 +148,11 @@ def main() -> None:
                 "a2_replay_steps_per_s": round(same["steps_per_s"], 1) if same else None,
                 "ratio_b_over_a2": (round(pipe["steps_per_s"] / same["steps_per_s"], 3)
                                     if same else None),
+                "b0_env_steps_per_s": round(env_only["steps_per_s"], 1),
+                "b0_mean_episode_length": round(env_only["mean_episode_length"], 1),
+                "a0_replay_steps_per_s": round(same0["steps_per_s"], 1) if same0 else None,
+                "ratio_b0_over_a0": (round(env_only["steps_per_s"] / same0["steps_per_s"], 3)
+                                     if same0 else None),
             }
         )
     out["c_gym_single_steps_per_s"] = round(single_gym(args.task, args.seconds)["steps_per_s"], 1)

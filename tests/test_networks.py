@@ -123,3 +123,14 @@ def test_act_returns_radians_within_a_sane_range_and_std_is_state_independent():
 def test_unknown_features_are_refused():
     with pytest.raises(ConfigError, match="lidar"):
         ActorCritic(NetworkSpec(features=("character", "lidar")))
+
+
+@pytest.mark.parametrize("features", [("character",), ("character", "terrain")])
+def test_mean_and_value_in_one_pass_are_mean_and_value(features):
+    torch.manual_seed(1)
+    net = ActorCritic(NetworkSpec(features=features))
+    obs = torch.randn(6, obs_mod.OBS_DIM)
+    net.update_norm(obs * 3 + 1)  # a non-trivial normaliser, shared by both heads
+    mean, value = net.mean_and_value(obs)
+    assert torch.equal(mean, net.mean(obs)) and torch.equal(value, net.value(obs))
+    assert mean.shape == (6, 11) and value.shape == (6,)

@@ -71,11 +71,14 @@ class PPO(Learner):
         super().__init__(policy, env, settings, seed)
         self.opt = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=1e-5)
 
-    def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.distributions.Normal]:
-        """A sample of the policy's Gaussian (and the Gaussian, for its log-probability)."""
-        dist = self.policy.dist(obs)
-        noise = torch.randn(dist.mean.shape, generator=self.generator)
-        return dist.mean + dist.stddev * noise, dist
+    def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, tuple]:
+        """A sample of the policy's Gaussian, with the Gaussian (for its log-probability)
+        and the critic's values of ``obs``: one pass of the inputs for both networks."""
+        mean, value = self.policy.mean_and_value(obs)
+        # finite by construction or caught by the env's action check: no validation here
+        dist = torch.distributions.Normal(mean, self.policy.std(), validate_args=False)
+        noise = torch.randn(mean.shape, generator=self.generator)
+        return dist.mean + dist.stddev * noise, (dist, value)
 
     def iterate(self) -> dict[str, float]:
         s: PPOSettings = self.settings
@@ -87,8 +90,9 @@ class PPO(Learner):
 
         def record(step: Step) -> None:
             t, r = step.t, step.result
-            logp_buf[t] = step.info.log_prob(step.action).sum(-1)
-            val_buf[t] = pol.value(step.obs)
+            dist, value = step.info
+            logp_buf[t] = dist.log_prob(step.action).sum(-1)
+            val_buf[t] = value
             rew = torch.as_tensor(r.reward, dtype=torch.float32)
             if r.truncated.any():  # time limit: the episode would go on; bootstrap
                 idx = np.flatnonzero(r.truncated)

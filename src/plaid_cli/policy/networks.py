@@ -196,6 +196,11 @@ class ActorCritic(nn.Module):
         c, t = self._inputs(obs)
         return self.critic(c, t).squeeze(-1)
 
+    def mean_and_value(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``mean(obs)`` and ``value(obs)`` with the inputs normalised once, for rollouts."""
+        c, t = self._inputs(obs)
+        return self.actor(c, t) + self._prior(obs), self.critic(c, t).squeeze(-1)
+
     def std(self) -> torch.Tensor:
         return self.log_std.exp()
 

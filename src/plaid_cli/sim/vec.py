@@ -29,6 +29,7 @@ from .reference import reference_character, walk_clip
 from .tasks import TaskSpec, get_task
 
 _VEL_STAGE = int(mujoco.mjtStage.mjSTAGE_VEL)
+_NONE_STAGE = int(mujoco.mjtStage.mjSTAGE_NONE)
 #: a state this far out (m/s or rad/s) is an exploded simulation, not a fast biped
 MAX_QVEL = 100.0
 #: stop before the end of the terrain heightfield (m)
@@ -202,13 +203,13 @@ class VecBiped:
         if seed is not None:
             for i in range(self.num_envs):
                 self.seed(i, seed + i)
-        self._reset(np.arange(self.num_envs))
+        self._reset(np.arange(self.num_envs, dtype=np.int32))
         return self.observe()
 
     def _reset(self, ids: np.ndarray) -> None:
         """New terrain and a clip-sampled initial state for the envs in ids."""
         b, q, v = self.batch, self._qpos, self._qvel
-        b.reset(ids, stage=int(mujoco.mjtStage.mjSTAGE_NONE))
+        b.reset(ids, stage=_NONE_STAGE)
         ji, jd = self._joint_q, self._joint_v
         for i in ids:
             if i in self._pending:  # a task change asked for by set_task starts now
@@ -288,20 +289,24 @@ class VecBiped:
         res = StepResult(obs, reward, terminated, truncated, terms, fall, unstable)
         done = terminated | truncated
         if done.any():
-            ids = np.flatnonzero(done)
+            # int32 ids are what mujoco.batch takes without converting them
+            ids = np.flatnonzero(done).astype(np.int32)
             res.final_obs = obs
-            for i in ids:
+            # plain Python numbers, read once per array rather than once per episode
+            rows = zip(ids.tolist(), self.ep_return[ids].tolist(), self.steps[ids].tolist(),
+                       root_x[ids].tolist(), fall[ids].tolist(), unstable[ids].tolist())
+            for i, ret, length, x, fell, exploded in rows:
                 res.episodes.append(
                     {
-                        "env": int(i),
+                        "env": i,
                         "task": self.tasks[i].name,
-                        "return": float(self.ep_return[i]),
-                        "length": int(self.steps[i]),
+                        "return": ret,
+                        "length": length,
                         "max_steps": self.max_steps,
                         # every episode starts at x = 0
-                        "distance": float(root_x[i]) if not unstable[i] else 0.0,
-                        "fall": bool(fall[i]),
-                        "unstable": bool(unstable[i]),
+                        "distance": x if not exploded else 0.0,
+                        "fall": fell,
+                        "unstable": exploded,
                     }
                 )
             if self.autoreset:

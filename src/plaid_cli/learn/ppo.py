@@ -72,27 +72,24 @@ class PPO(Learner):
         self.opt = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=1e-5)
 
     def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, tuple]:
-        """A sample of the policy's Gaussian, with the Gaussian (for its log-probability)
-        and the critic's values of ``obs``: one pass of the inputs for both networks."""
+        """A sample of the policy's Gaussian, with its mean (for the log-probability, taken
+        once per rollout) and the critic's values of ``obs``: one pass of the inputs for
+        both networks."""
         mean, value = self.policy.mean_and_value(obs)
-        # finite by construction or caught by the env's action check: no validation here
-        dist = torch.distributions.Normal(mean, self.policy.std(), validate_args=False)
         noise = torch.randn(mean.shape, generator=self.generator)
-        return dist.mean + dist.stddev * noise, (dist, value)
+        return mean + self.policy.std() * noise, (mean, value)
 
     def iterate(self) -> dict[str, float]:
         s: PPOSettings = self.settings
         pol = self.policy
         T, N = s.horizon, self.env.num_envs
         t0 = time.perf_counter()
-        logp_buf, val_buf = torch.zeros((T, N)), torch.zeros((T, N))
+        mean_buf, val_buf = torch.zeros((T, N, self.env.act_dim)), torch.zeros((T, N))
         rew_buf, done_buf = torch.zeros((T, N)), torch.zeros((T, N))
 
         def record(step: Step) -> None:
             t, r = step.t, step.result
-            dist, value = step.info
-            logp_buf[t] = dist.log_prob(step.action).sum(-1)
-            val_buf[t] = value
+            mean_buf[t], val_buf[t] = step.info
             rew = torch.as_tensor(r.reward, dtype=torch.float32)
             if r.truncated.any():  # time limit: the episode would go on; bootstrap
                 idx = np.flatnonzero(r.truncated)
@@ -104,6 +101,10 @@ class PPO(Learner):
         seen = self.rollout.collect(T, self._act, record)
         with torch.no_grad():
             last_value = pol.value(self.rollout.obs)
+            # the behaviour policy's log-probabilities, for the whole rollout at once (the
+            # checks are the env's: it refuses non-finite actions)
+            logp_buf = torch.distributions.Normal(
+                mean_buf, pol.std(), validate_args=False).log_prob(seen.action).sum(-1)
         t_collect = time.perf_counter() - t0
         adv, ret = gae(rew_buf, val_buf, done_buf, last_value, s.gamma, s.lam)
 

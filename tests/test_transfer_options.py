@@ -17,6 +17,7 @@ from plaid_cli.curriculum.plan import MemoryStore, plan
 from plaid_cli.errors import ConfigError
 from plaid_cli.learn.train import TrainConfig, Trainer, _policy_for, train
 from plaid_cli.policy import artifact
+from plaid_cli.sim import observations as obs_mod
 
 TINY = {"num_envs": 4, "horizon": 32, "minibatch": 64}
 
@@ -167,6 +168,29 @@ def test_reset_std_sets_the_std_at_the_start_of_training(tmp_path):
     assert torch.equal(kept.learner.policy.log_std, src_pol.log_std)
     kept.env.close()
     t.env.close()
+
+
+def test_a_transferred_critic_is_put_into_the_new_learners_units(tmp_path):
+    src = _cfg(tmp_path, "ppo_src")
+    train(src)  # a PPO policy: its critic values returns of the reward as it is
+    ppo_pol, _ = artifact.load_policy(src.out)
+    obs = torch.randn(5, obs_mod.OBS_DIM)
+    v_ppo = ppo_pol.value(obs)
+
+    def to(algo, settings):
+        pol, _ = _policy_for(TrainConfig(out=tmp_path / f"{algo}.pt", tasks=["flat"],
+                                         samples=128, init=src.out, algo=algo,
+                                         settings=settings))
+        return pol
+
+    # PTD's TD targets are the reward times 1 - gamma (0.05 at its default gamma 0.95)
+    ptd = to("ptd", {})
+    torch.testing.assert_close(ptd.value(obs), 0.05 * v_ppo, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(to("ptd", {"reward_scale": 0.5}).value(obs), 0.5 * v_ppo,
+                               rtol=1e-5, atol=1e-7)
+    # same learner, same units: the critic is left as it is; so is the actor, always
+    assert torch.equal(to("ppo", dict(TINY)).value(obs), v_ppo)
+    assert torch.equal(ptd.mean(obs), ppo_pol.mean(obs))
 
 
 def test_train_config_rejects_misplaced_options(tmp_path):

@@ -71,6 +71,14 @@ class Learner:
         self.updates = 0
         self.generator = torch.Generator().manual_seed(seed)
 
+    @staticmethod
+    def value_scale(settings: LearnerSettings) -> float | None:
+        """What this learner's critic values are in units of the discounted return of the
+        env's reward (PPO: 1; PTD: its reward scale, 1 - γ by default), so that a critic
+        transferred from another learner can be put into this one's units; None: no
+        critic of that kind (distillation)."""
+        return None
+
     @property
     def stats(self) -> EpisodeStats:
         return self.rollout.stats

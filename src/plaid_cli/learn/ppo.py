@@ -71,6 +71,10 @@ class PPO(Learner):
         super().__init__(policy, env, settings, seed)
         self.opt = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=1e-5)
 
+    @staticmethod
+    def value_scale(settings: PPOSettings) -> float:
+        return 1.0  # the critic regresses returns of the reward as it is
+
     def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, tuple]:
         """A sample of the policy's Gaussian, with its mean (for the log-probability, taken
         once per rollout) and the critic's values of ``obs``: one pass of the inputs for

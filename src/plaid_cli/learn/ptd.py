@@ -130,6 +130,10 @@ class PTD(Learner):
         self.credit = 0  # new samples not yet paid for by an update
         self._batch = self.buffer.empty_batch(s.batch_size)  # the preallocated minibatch
 
+    @staticmethod
+    def value_scale(settings: PTDSettings) -> float:
+        return settings.scale  # TD targets of the reward times reward_scale
+
     def _make_opt(self, params, lr: float) -> torch.optim.Optimizer:
         s: PTDSettings = self.settings
         if s.optimizer == "sgd":

@@ -145,18 +145,7 @@ class VecBiped:
 
         self.clip = walk_clip()
         self.ref = reference_character(self.clip)
-        # the reference's pose (root pitch, then the joints) and its rates come first, in
-        # the order of the simulated pose the reward compares them with
-        self._ref_keys = ("root_pitch", "joints", "root_vpitch", "joint_vel")
-        if self.reward_cfg.preset == "terrainrl":
-            self._ref_keys += ("end_effector", "com_vel", "root_z")
-        self._weights = self.reward_cfg.resolved_weights()
-        ids = self.ids
-        # index runs used at every step, as slices where they are consecutive
-        self._pose_q = _span(np.r_[ids.root_pitch, ids.joint_qpos])
-        self._pose_v = _span(np.r_[ids.root_vpitch, ids.joint_dof])
-        self._joint_q, self._joint_v = _span(ids.joint_qpos), _span(ids.joint_dof)
-        self._bodies, self._falls = _span(ids.body), _span(ids.fall_sensor)
+        self._prepare_step()
         self.dt = 1.0 / biped.CONTROL_HZ
         self.action_low, self.action_high = biped.JOINT_LOW.copy(), biped.JOINT_HIGH.copy()
         self.obs_dim = obs_mod.OBS_DIM
@@ -170,6 +159,21 @@ class VecBiped:
         self.rngs = [np.random.default_rng(seed + i) for i in range(n)]
         self._com_weights = self.ids.body_mass / self.ids.body_mass.sum()
         self.reset_all()
+
+    def _prepare_step(self) -> None:
+        """What every step reuses: the reference tables the reward reads, its weights, and
+        index runs of the state, as slices where they are consecutive (views, no copies)."""
+        # the reference's pose (root pitch, then the joints) and its rates come first, in
+        # the order of the simulated pose the reward compares them with
+        self._ref_keys = ("root_pitch", "joints", "root_vpitch", "joint_vel")
+        if self.reward_cfg.preset == "terrainrl":
+            self._ref_keys += ("end_effector", "com_vel", "root_z")
+        self._weights = self.reward_cfg.resolved_weights()
+        ids = self.ids
+        self._pose_q = _span(np.r_[ids.root_pitch, ids.joint_qpos])
+        self._pose_v = _span(np.r_[ids.root_vpitch, ids.joint_dof])
+        self._joint_q, self._joint_v = _span(ids.joint_qpos), _span(ids.joint_dof)
+        self._bodies, self._falls = _span(ids.body), _span(ids.fall_sensor)
 
     # ------------------------------------------------------------------ reset
     def seed(self, i: int, seed: int) -> None:

@@ -86,3 +86,19 @@ def test_train_until_can_budget_and_evaluate_by_samples():
     assert r["training"]["samples"] == 5 * per_iterate
     # at 0, then at 64 and 128 samples, and once more at the end (160)
     assert [e["samples"] for e in r["evaluations"]] == [0, 64, 128, 160]
+
+
+def test_profile_ppo_splits_the_timed_wall_clock_into_parts_that_do_not_overlap():
+    import profile_ppo  # benchmarks/profile_ppo.py
+
+    out = profile_ppo.profile(seconds=0.3, warmup=0.0, num_envs=4, seed=0)
+    sec = out["seconds"]
+    assert set(sec) == {"physics", "observation_reward", "resets", "action_checks",
+                        "policy_forward", "collection_other", "update", "other"}
+    assert out["env_steps"] > 0 and out["timed_updates"] >= 1 and out["samples"] > 0
+    assert sec["physics"] > 0 and sec["update"] > 0 and sec["policy_forward"] > 0
+    assert all(v >= 0 for k, v in sec.items() if k != "other")
+    # a call timed twice (the critic inside the update, say) would make the rest negative;
+    # the parts are rounded to 1 ms
+    assert sec["other"] >= -0.005
+    assert abs(sum(out["share"].values()) - 1.0) < 0.01

@@ -54,12 +54,14 @@ def pipeline(n: int, task: str, seconds: float, policy: bool = True) -> dict:
     """(b) with ``policy``, else (b0): the actions come from a pool drawn beforehand."""
     env = VecBiped(n, task, seed=0)
     rec = PhysicsRecorder(env)
-    net = mlp(env.obs_dim, env.act_dim)
     mid = (env.action_low + env.action_high) / 2
     half = (env.action_high - env.action_low) / 2
     rng = np.random.default_rng(0)
-    pool = [mid + half * np.tanh(0.3 * rng.standard_normal((n, env.act_dim)))
-            for _ in range(64)]
+    if policy:
+        net = mlp(env.obs_dim, env.act_dim)
+    else:
+        pool = [mid + half * np.tanh(0.3 * rng.standard_normal((n, env.act_dim)))
+                for _ in range(64)]
     obs = env.reset_all()
     steps = episodes = ep_len = 0
     rec.start()

@@ -169,35 +169,34 @@ def _policy_for(cfg: TrainConfig) -> tuple[ActorCritic, list[str]]:
 
 
 def critic_to_units(policy: ActorCritic, source: dict[str, Any], algo: str,
-                    settings: dict[str, Any] | None) -> float:
+                    settings: dict[str, Any] | None) -> None:
     """Put a transferred critic into the units of the learner that goes on with it.
 
     PPO's critic values returns of the reward as it is; PTD's, returns of the reward times
     its reward scale (1 - γ). A PPO walker transferred to PTD would otherwise bring values
     ~1/(1 - γ) = 20 times PTD's, and the first thousands of TD errors would all be
     negative. The critic's output layer is scaled by the ratio of the two learners' value
-    scales (``Learner.value_scale``), which is exact where both use the same γ. Returns the
-    factor (1.0: nothing to do, as for a source of the same learner and scale, a
-    distilled student or a source whose learner is not known here).
+    scales (``Learner.value_scale``), which is exact where both use the same γ. Nothing
+    changes for a source of the same learner and scale, a distilled student or a source
+    whose learner is not known here.
     """
     registry = learners()
     if source.get("learner") not in registry or algo not in registry:
-        return 1.0
+        return
     src_cls, src_settings_cls = registry[source["learner"]]
     dst_cls, dst_settings_cls = registry[algo]
     try:
         src_settings = src_settings_cls(**(source.get("settings") or {}))
     except ValueError:  # settings of another plaid version: leave the critic as it is
-        return 1.0
+        return
     src_scale = src_cls.value_scale(src_settings)
     dst_scale = dst_cls.value_scale(make_settings(dst_settings_cls, settings, algo))
     if src_scale is None or dst_scale is None or src_scale == dst_scale:
-        return 1.0
+        return
     factor = dst_scale / src_scale
     with torch.no_grad():
         policy.critic.out.weight.mul_(factor)
         policy.critic.out.bias.mul_(factor)
-    return factor
 
 
 def _distill_parts(cfg: TrainConfig):

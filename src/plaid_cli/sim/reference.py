@@ -505,19 +505,19 @@ class ReferenceCharacter:
         """
         p = np.asarray(phase, dtype=np.float64)
         keys = tuple(keys or self.tables)
-        flat, cuts = self.at_stacked(p, keys)
-        lead = p.shape
-        out = {}
-        for key, (a, b) in zip(keys, cuts):
-            out[key] = flat[..., a:b].reshape(lead + self.tables[key].shape[1:])
-        return out
+        flat = self.at_stacked(p, keys)
+        return {key: flat[..., cols].reshape(p.shape + self.tables[key].shape[1:])
+                for key, cols in self.columns(keys).items()}
 
-    def at_stacked(
-        self, phase: np.ndarray, keys: tuple[str, ...]
-    ) -> tuple[np.ndarray, list[tuple[int, int]]]:
-        """The tables of ``keys`` at ``phase`` side by side, (*phase.shape, D), and each
-        key's columns (flattened trailing shape): :meth:`at` without the dict, for the
-        env's per-step reward."""
+    def columns(self, keys: tuple[str, ...]) -> dict[str, slice]:
+        """Each key's columns in :meth:`at_stacked`'s result (its flattened trailing shape),
+        in the order of ``keys``."""
+        return {key: slice(a, b) for key, (a, b) in zip(keys, self._stacked(keys)[1])}
+
+    def at_stacked(self, phase: np.ndarray, keys: tuple[str, ...]) -> np.ndarray:
+        """The tables of ``keys`` at ``phase`` side by side, (*phase.shape, D) (the columns
+        of each: :meth:`columns`): :meth:`at` without the dict, for the env's per-step
+        reward."""
         p = np.asarray(phase, dtype=np.float64)
         if self.clip.loop:
             x = np.mod(p, 1.0) * self.grid
@@ -530,10 +530,10 @@ class ReferenceCharacter:
             i0 = np.minimum(np.floor(x).astype(np.int64), self.grid - 1)
             i1 = i0 + 1
             w = x - i0
-        stacked, cuts = self._stacked(keys)
+        stacked = self._stacked(keys)[0]
         wk = w[..., None]
         # one gather for all keys: the same elementwise arithmetic as key by key
-        return (1.0 - wk) * stacked[i0] + wk * stacked[i1], cuts
+        return (1.0 - wk) * stacked[i0] + wk * stacked[i1]
 
     def _stacked(self, keys: tuple[str, ...]) -> tuple[np.ndarray, list[tuple[int, int]]]:
         """The tables of keys side by side as one (G, D) array, and each key's columns."""

@@ -168,6 +168,10 @@ class VecBiped:
         self._ref_keys = ("root_pitch", "joints", "root_vpitch", "joint_vel")
         if self.reward_cfg.preset == "terrainrl":
             self._ref_keys += ("end_effector", "com_vel", "root_z")
+        cols = self.ref.columns(self._ref_keys)
+        self._ref_pose = slice(cols["root_pitch"].start, cols["joints"].stop)
+        self._ref_pose_vel = slice(cols["root_vpitch"].start, cols["joint_vel"].stop)
+        self._ref_cols = cols
         self._weights = self.reward_cfg.resolved_weights()
         ids = self.ids
         self._pose_q = _span(np.r_[ids.root_pitch, ids.joint_qpos])
@@ -378,26 +382,24 @@ class VecBiped:
         self, bvel: np.ndarray, phase: np.ndarray
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         q, v, ids = self._qpos, self._qvel, self.ids
-        ref, cuts = self.ref.at_stacked(phase, self._ref_keys)
+        ref, cols = self.ref.at_stacked(phase, self._ref_keys), self._ref_cols
         com_vel = self._com_weights @ bvel  # (n, 2): mass-weighted mean of body velocities
-        # the stacked reference starts with pitch + joints (12), then their rates (12)
         x = rewards.RewardInputs(
             pose=q[:, self._pose_q], pose_vel=v[:, self._pose_v],
-            ref_pose=ref[:, :cuts[1][1]], ref_pose_vel=ref[:, cuts[2][0]:cuts[3][1]],
+            ref_pose=ref[:, self._ref_pose], ref_pose_vel=ref[:, self._ref_pose_vel],
             com_vel=com_vel, torque=self._force,
         )
         if self.reward_cfg.preset == "terrainrl":
-            (e0, e1), (c0, c1), (z0, z1) = cuts[4:7]
-            x.ref_com_vel = ref[:, c0:c1]
+            x.ref_com_vel = ref[:, cols["com_vel"]]
             root_x, pelvis_z = q[:, ids.root_x], q[:, ids.root_z] + biped.PELVIS_Z0
             pelvis = np.stack([root_x, pelvis_z], axis=1)
             # foot frame origins (the ankles) relative to the pelvis, as the reference's
             x.feet = self._xpos[:, ids.feet][..., [0, 2]] - pelvis[:, None, :]
-            x.ref_feet = ref[:, e0:e1].reshape(-1, len(ids.feet), 2)
+            x.ref_feet = ref[:, cols["end_effector"]].reshape(-1, len(ids.feet), 2)
             under = obs_mod.ground_heights(
                 self.heights, terrain_mod.X_MIN, terrain_mod.DX, root_x[:, None])[:, 0]
             x.root_height = pelvis_z - under
-            x.ref_root_height = ref[:, z0]
+            x.ref_root_height = ref[:, cols["root_z"].start]
         return rewards.compute(self.reward_cfg, x, self._weights)
 
     # ------------------------------------------------------------------ state

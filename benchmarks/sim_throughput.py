@@ -12,12 +12,24 @@
     them from (``common.PhysicsRecorder`` / ``replay``; flat ground only), so (a2) and
     (b) simulate the same states; (a)'s constant targets give other states (standing
     or lying), which cost differently; (a0) is the same replay of (b0)'s physics;
+(bL) the training pipeline in lanes, as PPO collects (``PPOSettings.lanes``, default 2):
+    the N envs as ``VecLanes`` blocks, each driven from a thread of its own by
+    ``Rollout.collect(lanes=True)`` with (b)'s network and noise, so that one lane's
+    observations, reward and network run while another lane's physics does; (aL) is the
+    replay of (bL)'s physics on one batch, as (a2) is of (b)'s;
 (c) the Gymnasium env stepped one at a time (``gym.make``), random actions.
 
 Control steps/s for each (one control step = 1/30 s of simulated time = 20 physics
-steps) and the ratios (b)/(a), (b)/(a2) and (b0)/(a0). Usage:
+steps) and the ratios (b)/(a), (b)/(a2), (b0)/(a0), (bL)/(a) and (bL)/(aL).
+
+The machine's speed drifts by tens of percent within minutes, so the measures take
+turns: ``--seconds`` of each are split into ``--rounds`` slices, and each round runs a
+slice of (a), (b), (b0) and (bL) in turn, each pipeline's slice followed at once by the
+replay of the physics it just did. Every measure thus sees the same stretches of the
+machine's time, and each replay the minute its pipeline ran in. Usage:
 
     python benchmarks/sim_throughput.py [--task flat] [--envs 8 16 32] [--seconds 5]
+        [--rounds 5] [--lanes 2]
 """
 
 from __future__ import annotations
@@ -36,10 +48,12 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import plaid_cli.sim  # noqa: E402,F401  (registers the env ids)
+from plaid_cli.learn.rollout import Rollout  # noqa: E402
 from plaid_cli.sim import biped  # noqa: E402
+from plaid_cli.sim.lanes import VecLanes  # noqa: E402
 from plaid_cli.sim.tasks import env_id  # noqa: E402
 from plaid_cli.sim.vec import VecBiped  # noqa: E402
-from common import PhysicsRecorder, replay  # noqa: E402  (benchmarks/common.py)
+from common import LanesRecorder, PhysicsRecorder, Replayer  # noqa: E402  (benchmarks/common.py)
 
 
 def mlp(n_in: int, n_out: int) -> torch.nn.Module:
@@ -50,58 +64,123 @@ def mlp(n_in: int, n_out: int) -> torch.nn.Module:
     )
 
 
-def pipeline(n: int, task: str, seconds: float, policy: bool = True) -> dict:
-    """(b) with ``policy``, else (b0): the actions come from a pool drawn beforehand."""
-    env = VecBiped(n, task, seed=0)
-    rec = PhysicsRecorder(env)
-    mid = (env.action_low + env.action_high) / 2
-    half = (env.action_high - env.action_low) / 2
-    rng = np.random.default_rng(0)
-    if policy:
-        net = mlp(env.obs_dim, env.act_dim)
-    else:
-        pool = [mid + half * np.tanh(0.3 * rng.standard_normal((n, env.act_dim)))
-                for _ in range(64)]
-    obs = env.reset_all()
-    steps = episodes = ep_len = 0
-    rec.start()
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        if policy:
-            with torch.no_grad():
-                mean = net(torch.from_numpy(obs)).numpy()
-            a = mid + half * np.tanh(mean + 0.3 * rng.standard_normal(mean.shape))
-        else:
-            a = pool[steps % len(pool)]
-        r = env.step(a)
-        obs = r.obs
-        steps += 1
-        for e in r.episodes:
-            episodes += 1
-            ep_len += e["length"]
-    dt = time.perf_counter() - t0
-    rec.stop()
-    return {"steps_per_s": steps * n / dt, "mean_episode_length": ep_len / max(episodes, 1),
-            "recording": rec}
+class Measure:
+    """One measure, run in slices: ``run(seconds)`` goes on where the last slice stopped
+    and adds to ``steps`` (control steps of all envs) and ``seconds``."""
 
-
-def physics_bound(n: int, task: str, seconds: float, episode_len: float) -> dict:
-    env = VecBiped(n, task, seed=0)
-    b = env.batch
-    state = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-    init = [s.copy() for s in state]
-    period = max(1, int(round(episode_len)))
-    vel = int(mujoco.mjtStage.mjSTAGE_VEL)
+    n: int
     steps = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        if steps % period == 0:
-            for s, s0 in zip(state, init):
+    seconds = 0.0
+    episodes = 0
+    ep_len = 0
+
+    def run(self, seconds: float) -> None:
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            self.steps += self.advance()
+        self.seconds += time.perf_counter() - t0
+
+    def advance(self) -> int:
+        raise NotImplementedError
+
+    def count(self, episodes: list[dict]) -> None:
+        for e in episodes:
+            self.episodes += 1
+            self.ep_len += e["length"]
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.steps * self.n / self.seconds
+
+    @property
+    def mean_episode_length(self) -> float:
+        return self.ep_len / max(self.episodes, 1)
+
+
+class Pipeline(Measure):
+    """(b) with ``policy``, else (b0): the actions come from a pool drawn beforehand."""
+
+    def __init__(self, n: int, task: str, policy: bool = True):
+        self.n = n
+        self.env = env = VecBiped(n, task, seed=0)
+        self.rec = PhysicsRecorder(env)
+        self.mid = (env.action_low + env.action_high) / 2
+        self.half = (env.action_high - env.action_low) / 2
+        self.rng = rng = np.random.default_rng(0)
+        self.net = mlp(env.obs_dim, env.act_dim) if policy else None
+        if not policy:
+            self.pool = [self.mid + self.half * np.tanh(0.3 * rng.standard_normal((n, env.act_dim)))
+                         for _ in range(64)]
+        self.obs = env.reset_all()
+        self.rec.start()
+
+    def advance(self) -> int:
+        if self.net is not None:
+            with torch.no_grad():
+                mean = self.net(torch.from_numpy(self.obs)).numpy()
+            a = self.mid + self.half * np.tanh(mean + 0.3 * self.rng.standard_normal(mean.shape))
+        else:
+            a = self.pool[self.steps % len(self.pool)]
+        r = self.env.step(a)
+        self.obs = r.obs
+        self.count(r.episodes)
+        return 1
+
+
+class Squash:
+    """(b)'s map from the network's output to PD targets, as a policy's ``to_env``."""
+
+    def __init__(self, env: VecLanes):
+        self.mid = torch.as_tensor((env.action_low + env.action_high) / 2)
+        self.half = torch.as_tensor((env.action_high - env.action_low) / 2)
+
+    def to_env(self, a: torch.Tensor) -> torch.Tensor:
+        return self.mid + self.half * torch.tanh(a.double())
+
+
+class LanesPipeline(Measure):
+    """(bL): collections of ``chunk`` steps by ``Rollout.collect(lanes=True)``, with (b)'s
+    network and noise."""
+
+    def __init__(self, n: int, task: str, lanes: int, chunk: int = 16):
+        self.n, self.chunk = n, chunk
+        self.env = env = VecLanes(n, task, seed=0, lanes=lanes)
+        self.rec = LanesRecorder(env)
+        self.net = mlp(env.obs_dim, env.act_dim)
+        self.gen = torch.Generator().manual_seed(0)
+        self.rollout = Rollout(env, Squash(env))
+        self.noise = None
+        self.rec.start()
+
+    def act(self, obs, rows, t):
+        return self.net(obs) + self.noise[t, rows], None
+
+    def advance(self) -> int:
+        self.noise = 0.3 * torch.randn((self.chunk, self.n, self.env.act_dim), generator=self.gen)
+        self.rollout.collect(self.chunk, self.act, lambda step: None, lanes=True)
+        self.count(self.rollout.stats.items)
+        self.rollout.stats.items = []
+        return self.chunk
+
+
+class PhysicsBound(Measure):
+    """(a): constant PD targets, restored to the initial states every ``period`` steps."""
+
+    def __init__(self, n: int, task: str, period: float):
+        self.n = n
+        self.env = VecBiped(n, task, seed=0)
+        b = self.env.batch
+        self.state = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self.init = [s.copy() for s in self.state]
+        self.period = max(1, int(round(period)))
+        self.vel = int(mujoco.mjtStage.mjSTAGE_VEL)
+
+    def advance(self) -> int:
+        if self.steps % self.period == 0:
+            for s, s0 in zip(self.state, self.init):
                 s[:] = s0
-        b.step(nstep=biped.SUBSTEPS, stage=vel)
-        steps += 1
-    dt = time.perf_counter() - t0
-    return {"steps_per_s": steps * n / dt}
+        self.env.batch.step(nstep=biped.SUBSTEPS, stage=self.vel)
+        return 1
 
 
 def single_gym(task: str, seconds: float) -> dict:
@@ -117,11 +196,62 @@ def single_gym(task: str, seconds: float) -> dict:
     return {"steps_per_s": steps / (time.perf_counter() - t0)}
 
 
+def measure(n: int, task: str, seconds: float, rounds: int, lanes: int) -> dict:
+    """(a), (b), (b0), (bL) and the replays, in turns (module docstring)."""
+    b, b0, bL = Pipeline(n, task), Pipeline(n, task, policy=False), LanesPipeline(n, task, lanes)
+    b.run(min(1.0, seconds / rounds))  # untimed: the mean episode length sets (a)'s period
+    period = b.mean_episode_length if b.episodes else 32
+    b.steps = b.seconds = b.episodes = b.ep_len = 0
+    b.rec.start()
+    a = PhysicsBound(n, task, period)
+    flat = task == "flat"  # a replay meets the recorded ground only where it is the same
+    replays = {id(m): Replayer(n, task) for m in (b, b0, bL)} if flat else {}
+    piece = seconds / rounds
+    for _ in range(rounds):
+        a.run(piece)
+        for m in (b, b0, bL):
+            m.run(piece)
+            if flat:
+                replays[id(m)].run(m.rec)
+
+    def rate(x) -> float:
+        return round(x.steps_per_s, 1)
+
+    def ratio(x, y) -> float | None:
+        return round(x.steps_per_s / y.steps_per_s, 3) if y is not None else None
+
+    a2, a0, aL = (replays.get(id(m)) for m in (b, b0, bL))
+    out = {
+        "envs": n,
+        "a_physics_steps_per_s": rate(a),
+        "b_pipeline_steps_per_s": rate(b),
+        "ratio_b_over_a": ratio(b, a),
+        "mean_episode_length": round(b.mean_episode_length, 1),
+        "a2_replay_steps_per_s": rate(a2) if a2 else None,
+        "ratio_b_over_a2": ratio(b, a2),
+        "b0_env_steps_per_s": rate(b0),
+        "b0_mean_episode_length": round(b0.mean_episode_length, 1),
+        "a0_replay_steps_per_s": rate(a0) if a0 else None,
+        "ratio_b0_over_a0": ratio(b0, a0),
+        "lanes": len(bL.env.lanes),
+        "bL_lanes_steps_per_s": rate(bL),
+        "bL_mean_episode_length": round(bL.mean_episode_length, 1),
+        "ratio_bL_over_a": ratio(bL, a),
+        "aL_replay_steps_per_s": rate(aL) if aL else None,
+        "ratio_bL_over_aL": ratio(bL, aL),
+    }
+    for m in (a, b, b0, bL, *replays.values()):
+        m.env.close()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="flat")
     ap.add_argument("--envs", type=int, nargs="+", default=[8, 16, 32])
-    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--seconds", type=float, default=5.0, help="timed seconds of each measure")
+    ap.add_argument("--rounds", type=int, default=5, help="turns the seconds are split into")
+    ap.add_argument("--lanes", type=int, default=2, help="(bL)'s lanes")
     args = ap.parse_args()
     torch.set_num_threads(1)
     out = {
@@ -132,31 +262,11 @@ def main() -> None:
         "mujoco": mujoco.__version__,
         "control_hz": biped.CONTROL_HZ,
         "physics_hz": biped.PHYSICS_HZ,
-        "results": [],
+        "seconds": args.seconds,
+        "rounds": args.rounds,
+        "results": [measure(n, args.task, args.seconds, args.rounds, args.lanes)
+                    for n in args.envs],
     }
-    for n in args.envs:
-        pipe = pipeline(n, args.task, args.seconds)
-        phys = physics_bound(n, args.task, args.seconds, pipe["mean_episode_length"])
-        same = replay(pipe["recording"], args.task) if args.task == "flat" else None
-        env_only = pipeline(n, args.task, args.seconds, policy=False)
-        same0 = replay(env_only["recording"], args.task) if args.task == "flat" else None
-        out["results"].append(
-            {
-                "envs": n,
-                "a_physics_steps_per_s": round(phys["steps_per_s"], 1),
-                "b_pipeline_steps_per_s": round(pipe["steps_per_s"], 1),
-                "ratio_b_over_a": round(pipe["steps_per_s"] / phys["steps_per_s"], 3),
-                "mean_episode_length": round(pipe["mean_episode_length"], 1),
-                "a2_replay_steps_per_s": round(same["steps_per_s"], 1) if same else None,
-                "ratio_b_over_a2": (round(pipe["steps_per_s"] / same["steps_per_s"], 3)
-                                    if same else None),
-                "b0_env_steps_per_s": round(env_only["steps_per_s"], 1),
-                "b0_mean_episode_length": round(env_only["mean_episode_length"], 1),
-                "a0_replay_steps_per_s": round(same0["steps_per_s"], 1) if same0 else None,
-                "ratio_b0_over_a0": (round(env_only["steps_per_s"] / same0["steps_per_s"], 3)
-                                     if same0 else None),
-            }
-        )
     out["c_gym_single_steps_per_s"] = round(single_gym(args.task, args.seconds)["steps_per_s"], 1)
     print(json.dumps(out, indent=2))
 

@@ -15,7 +15,6 @@ from plaid_cli.evaluate import evaluate  # noqa: E402
 from plaid_cli.learn.base import make_settings  # noqa: E402
 from plaid_cli.learn.train import learners  # noqa: E402
 from plaid_cli.policy.networks import ActorCritic  # noqa: E402
-from plaid_cli.sim.lanes import VecLanes, make_env  # noqa: E402
 from plaid_cli.sim.vec import VecBiped  # noqa: E402
 
 FIGURES = ("avg_reward", "speed", "falls", "joint_error", "time_survived", "distance")
@@ -48,7 +47,7 @@ def train_until(
     st = make_settings(settings_cls, settings or {}, algo)
     torch.manual_seed(seed)
     torch.set_num_threads(1)  # rollouts; the learner switches threads for its updates
-    env = make_env(st.num_envs, task, lanes=getattr(st, "lanes", 1), seed=seed)  # as train
+    env = VecBiped(st.num_envs, task, seed=seed)
     learner = learner_cls(policy, env, st, seed=seed)
 
     train_s = eval_s = 0.0
@@ -143,54 +142,6 @@ class PhysicsRecorder:
     def stop(self) -> None:
         self.recording = False
 
-    def sync(self) -> None:
-        """Nothing to merge (a batch of its own; :class:`LanesRecorder` merges lanes)."""
-
-
-class LanesRecorder:
-    """A :class:`PhysicsRecorder` on each lane of a ``VecLanes``, read by :func:`replay` as
-    one batch of all the rows once ``stop()`` has merged them: step k's targets are the
-    lanes' k-th targets side by side, and its restarts the lanes' restarts at k (steps
-    every lane has made)."""
-
-    def __init__(self, env: VecLanes):
-        self.env = env
-        self.parts = [PhysicsRecorder(lane) for lane in env.lanes]
-        self.initial: tuple | None = None
-        self.ctrls: list = []
-        self.resets: dict[int, tuple] = {}
-
-    @property
-    def recording(self) -> bool:
-        return all(p.recording for p in self.parts)
-
-    def start(self) -> None:
-        for p in self.parts:
-            p.start()
-
-    def stop(self) -> None:
-        for p in self.parts:
-            p.stop()
-        self.sync()
-
-    def sync(self) -> None:
-        """Merge the steps every lane has recorded since the last sync."""
-        parts = self.parts
-        if self.initial is None:
-            self.initial = tuple(np.concatenate([p.initial[i] for p in parts]) for i in (0, 1))
-        steps = min(len(p.ctrls) for p in parts)
-        for k in range(len(self.ctrls), steps):
-            self.ctrls.append(np.concatenate([p.ctrls[k] for p in parts]))
-            here = [(p.resets[k][0] + rows.start, p.resets[k][1], p.resets[k][2])
-                    for p, rows in zip(parts, self.env.rows) if k in p.resets]
-            if here:
-                self.resets[k] = tuple(np.concatenate(col) for col in zip(*here))
-
-
-def recorder(env: VecBiped | VecLanes) -> PhysicsRecorder | LanesRecorder:
-    """The physics recorder for a batch or for one in lanes."""
-    return LanesRecorder(env) if isinstance(env, VecLanes) else PhysicsRecorder(env)
-
 
 class Replayer:
     """Redoes a recording's physics with ``mujoco.batch`` alone on a fresh env of the same
@@ -208,12 +159,11 @@ class Replayer:
         self.vel = int(mujoco.mjtStage.mjSTAGE_VEL)
         self.steps, self.seconds = 0, 0.0
 
-    def run(self, rec: PhysicsRecorder | LanesRecorder) -> None:
+    def run(self, rec: PhysicsRecorder) -> None:
         import mujoco
 
         from plaid_cli.sim import biped
 
-        rec.sync()
         if rec.initial is None:
             raise ValueError("nothing was recorded")
         if self.steps == 0:
@@ -238,7 +188,7 @@ class Replayer:
         return self.steps * self.env.num_envs / self.seconds
 
 
-def replay(rec: PhysicsRecorder | LanesRecorder, task: str = "flat") -> dict:
+def replay(rec: PhysicsRecorder, task: str = "flat") -> dict:
     """All of ``rec``'s physics redone in one piece (:class:`Replayer`). Control steps/s of
     all envs."""
     rep = Replayer(rec.env.num_envs, task)

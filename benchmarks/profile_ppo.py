@@ -80,8 +80,7 @@ class Clock:
 
 
 def profile(seconds: float, warmup: float, num_envs: int | None, seed: int) -> dict:
-    # one lane: the parts are timed on one thread (in lanes they overlap, see sim_throughput)
-    overrides = {"target_kl": None, "lanes": 1}
+    overrides = {"target_kl": None}
     if num_envs is not None:
         overrides["num_envs"] = num_envs
     s = PPOSettings(**overrides)
@@ -131,7 +130,7 @@ def profile(seconds: float, warmup: float, num_envs: int | None, seed: int) -> d
         "machine": {"cpus": os.cpu_count(), "machine": platform.machine(),
                     "torch": torch.__version__, "mujoco": mujoco.__version__},
         "plaid_cli": getattr(plaid_cli, "__version__", None),
-        "settings": {"num_envs": s.num_envs, "lanes": s.lanes, "horizon": s.horizon, "epochs": s.epochs,
+        "settings": {"num_envs": s.num_envs, "horizon": s.horizon, "epochs": s.epochs,
                      "minibatch": s.minibatch, "seconds": seconds, "warmup_s": warmup,
                      "seed": seed},
         "timed_updates": clock.calls["minibatch_epochs"],

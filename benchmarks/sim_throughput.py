@@ -12,24 +12,19 @@
     them from (``common.PhysicsRecorder`` / ``replay``; flat ground only), so (a2) and
     (b) simulate the same states; (a)'s constant targets give other states (standing
     or lying), which cost differently; (a0) is the same replay of (b0)'s physics;
-(bL) the training pipeline in lanes, as PPO collects (``PPOSettings.lanes``, default 2):
-    the N envs as ``VecLanes`` blocks, each driven from a thread of its own by
-    ``Rollout.collect(lanes=True)`` with (b)'s network and noise, so that one lane's
-    observations, reward and network run while another lane's physics does; (aL) is the
-    replay of (bL)'s physics on one batch, as (a2) is of (b)'s;
 (c) the Gymnasium env stepped one at a time (``gym.make``), random actions.
 
 Control steps/s for each (one control step = 1/30 s of simulated time = 20 physics
-steps) and the ratios (b)/(a), (b)/(a2), (b0)/(a0), (bL)/(a) and (bL)/(aL).
+steps) and the ratios (b)/(a), (b)/(a2) and (b0)/(a0).
 
 The machine's speed drifts by tens of percent within minutes, so the measures take
 turns: ``--seconds`` of each are split into ``--rounds`` slices, and each round runs a
-slice of (a), (b), (b0) and (bL) in turn, each pipeline's slice followed at once by the
+slice of (a), (b) and (b0) in turn, each pipeline's slice followed at once by the
 replay of the physics it just did. Every measure thus sees the same stretches of the
 machine's time, and each replay the minute its pipeline ran in. Usage:
 
     python benchmarks/sim_throughput.py [--task flat] [--envs 8 16 32] [--seconds 5]
-        [--rounds 5] [--lanes 2]
+        [--rounds 5]
 """
 
 from __future__ import annotations
@@ -48,12 +43,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 import plaid_cli.sim  # noqa: E402,F401  (registers the env ids)
-from plaid_cli.learn.rollout import Rollout  # noqa: E402
 from plaid_cli.sim import biped  # noqa: E402
-from plaid_cli.sim.lanes import VecLanes  # noqa: E402
 from plaid_cli.sim.tasks import env_id  # noqa: E402
 from plaid_cli.sim.vec import VecBiped  # noqa: E402
-from common import LanesRecorder, PhysicsRecorder, Replayer  # noqa: E402  (benchmarks/common.py)
+from common import PhysicsRecorder, Replayer  # noqa: E402  (benchmarks/common.py)
 
 
 def mlp(n_in: int, n_out: int) -> torch.nn.Module:
@@ -127,42 +120,6 @@ class Pipeline(Measure):
         return 1
 
 
-class Squash:
-    """(b)'s map from the network's output to PD targets, as a policy's ``to_env``."""
-
-    def __init__(self, env: VecLanes):
-        self.mid = torch.as_tensor((env.action_low + env.action_high) / 2)
-        self.half = torch.as_tensor((env.action_high - env.action_low) / 2)
-
-    def to_env(self, a: torch.Tensor) -> torch.Tensor:
-        return self.mid + self.half * torch.tanh(a.double())
-
-
-class LanesPipeline(Measure):
-    """(bL): collections of ``chunk`` steps by ``Rollout.collect(lanes=True)``, with (b)'s
-    network and noise."""
-
-    def __init__(self, n: int, task: str, lanes: int, chunk: int = 16):
-        self.n, self.chunk = n, chunk
-        self.env = env = VecLanes(n, task, seed=0, lanes=lanes)
-        self.rec = LanesRecorder(env)
-        self.net = mlp(env.obs_dim, env.act_dim)
-        self.gen = torch.Generator().manual_seed(0)
-        self.rollout = Rollout(env, Squash(env))
-        self.noise = None
-        self.rec.start()
-
-    def act(self, obs, rows, t):
-        return self.net(obs) + self.noise[t, rows], None
-
-    def advance(self) -> int:
-        self.noise = 0.3 * torch.randn((self.chunk, self.n, self.env.act_dim), generator=self.gen)
-        self.rollout.collect(self.chunk, self.act, lambda step: None, lanes=True)
-        self.count(self.rollout.stats.items)
-        self.rollout.stats.items = []
-        return self.chunk
-
-
 class PhysicsBound(Measure):
     """(a): constant PD targets, restored to the initial states every ``period`` steps."""
 
@@ -196,20 +153,20 @@ def single_gym(task: str, seconds: float) -> dict:
     return {"steps_per_s": steps / (time.perf_counter() - t0)}
 
 
-def measure(n: int, task: str, seconds: float, rounds: int, lanes: int) -> dict:
-    """(a), (b), (b0), (bL) and the replays, in turns (module docstring)."""
-    b, b0, bL = Pipeline(n, task), Pipeline(n, task, policy=False), LanesPipeline(n, task, lanes)
+def measure(n: int, task: str, seconds: float, rounds: int) -> dict:
+    """(a), (b), (b0) and the replays, in turns (module docstring)."""
+    b, b0 = Pipeline(n, task), Pipeline(n, task, policy=False)
     b.run(min(1.0, seconds / rounds))  # untimed: the mean episode length sets (a)'s period
     period = b.mean_episode_length if b.episodes else 32
     b.steps = b.seconds = b.episodes = b.ep_len = 0
     b.rec.start()
     a = PhysicsBound(n, task, period)
     flat = task == "flat"  # a replay meets the recorded ground only where it is the same
-    replays = {id(m): Replayer(n, task) for m in (b, b0, bL)} if flat else {}
+    replays = {id(m): Replayer(n, task) for m in (b, b0)} if flat else {}
     piece = seconds / rounds
     for _ in range(rounds):
         a.run(piece)
-        for m in (b, b0, bL):
+        for m in (b, b0):
             m.run(piece)
             if flat:
                 replays[id(m)].run(m.rec)
@@ -220,7 +177,7 @@ def measure(n: int, task: str, seconds: float, rounds: int, lanes: int) -> dict:
     def ratio(x, y) -> float | None:
         return round(x.steps_per_s / y.steps_per_s, 3) if y is not None else None
 
-    a2, a0, aL = (replays.get(id(m)) for m in (b, b0, bL))
+    a2, a0 = (replays.get(id(m)) for m in (b, b0))
     out = {
         "envs": n,
         "a_physics_steps_per_s": rate(a),
@@ -233,14 +190,8 @@ def measure(n: int, task: str, seconds: float, rounds: int, lanes: int) -> dict:
         "b0_mean_episode_length": round(b0.mean_episode_length, 1),
         "a0_replay_steps_per_s": rate(a0) if a0 else None,
         "ratio_b0_over_a0": ratio(b0, a0),
-        "lanes": len(bL.env.lanes),
-        "bL_lanes_steps_per_s": rate(bL),
-        "bL_mean_episode_length": round(bL.mean_episode_length, 1),
-        "ratio_bL_over_a": ratio(bL, a),
-        "aL_replay_steps_per_s": rate(aL) if aL else None,
-        "ratio_bL_over_aL": ratio(bL, aL),
     }
-    for m in (a, b, b0, bL, *replays.values()):
+    for m in (a, b, b0, *replays.values()):
         m.env.close()
     return out
 
@@ -251,7 +202,6 @@ def main() -> None:
     ap.add_argument("--envs", type=int, nargs="+", default=[8, 16, 32])
     ap.add_argument("--seconds", type=float, default=5.0, help="timed seconds of each measure")
     ap.add_argument("--rounds", type=int, default=5, help="turns the seconds are split into")
-    ap.add_argument("--lanes", type=int, default=2, help="(bL)'s lanes")
     args = ap.parse_args()
     torch.set_num_threads(1)
     out = {
@@ -264,8 +214,7 @@ def main() -> None:
         "physics_hz": biped.PHYSICS_HZ,
         "seconds": args.seconds,
         "rounds": args.rounds,
-        "results": [measure(n, args.task, args.seconds, args.rounds, args.lanes)
-                    for n in args.envs],
+        "results": [measure(n, args.task, args.seconds, args.rounds) for n in args.envs],
     }
     out["c_gym_single_steps_per_s"] = round(single_gym(args.task, args.seconds)["steps_per_s"], 1)
     print(json.dumps(out, indent=2))

@@ -10,10 +10,9 @@ settings, taken from plaid's ``PPOSettings`` defaults and passed to SB3 as
 
 so that every update does all its epochs. Measured in one run, one after the other:
 
-- ``plaid``: ``PPO`` on its env as ``plaid train`` builds it: N bipeds in ``lanes``
-  blocks (``VecLanes``, default 2), each collected on a thread of its own (1 lane: one
-  ``VecBiped`` stepped on MuJoCo's thread pool); torch uses 1 thread for rollouts and
-  ``update_threads`` (default 2) for updates;
+- ``plaid``: ``PPO`` on ``VecBiped`` (N bipeds stepped on MuJoCo's thread pool);
+  torch uses 1 thread for rollouts and ``update_threads`` (default 2) for updates, as
+  ``plaid train`` does;
 - ``sb3_dummy``: SB3 ``PPO`` on a ``DummyVecEnv`` of N ``plaid/Biped2D-Flat-v0`` envs
   (stepped one after the other in this process);
 - ``sb3_subproc``: SB3 ``PPO`` on a ``SubprocVecEnv`` of the same N envs. SB3 runs one
@@ -36,7 +35,7 @@ more of them.
 Needs Stable-Baselines3 (``pip install -e '.[bench]'``). Usage:
 
     python benchmarks/trainer_vs_peer.py [--seconds 60] [--warmup 10] [--updates K]
-        [--num-envs 32] [--lanes 2] [--vec-envs dummy subproc] [--sb3-threads 2] [--seed 0]
+        [--num-envs 32] [--vec-envs dummy subproc] [--sb3-threads 2] [--seed 0]
 
 Also in the JSON: ``physics_bound_steps_per_s``, the physics of plaid's timed window
 replayed right after it by ``mujoco.batch`` alone (the same PD targets every step and the
@@ -66,8 +65,8 @@ from plaid_cli.learn.ppo import PPO, PPOSettings  # noqa: E402
 from plaid_cli.policy.networks import ActorCritic, NetworkSpec  # noqa: E402
 from plaid_cli.sim import biped  # noqa: E402
 from plaid_cli.sim.tasks import env_id  # noqa: E402
-from plaid_cli.sim.lanes import make_env as make_vec  # noqa: E402
-from common import recorder, replay  # noqa: E402  (benchmarks/common.py)
+from plaid_cli.sim.vec import VecBiped  # noqa: E402
+from common import PhysicsRecorder, replay  # noqa: E402  (benchmarks/common.py)
 
 TASK = "flat"
 FEATURES = ("character",)
@@ -135,10 +134,10 @@ class Window:
 def run_plaid(settings: PPOSettings, window: Window, seed: int) -> dict:
     torch.manual_seed(seed)
     torch.set_num_threads(1)  # rollouts; PPO switches to update_threads for updates
-    env = make_vec(settings.num_envs, TASK, lanes=settings.lanes, seed=seed)  # as train does
+    env = VecBiped(settings.num_envs, TASK, seed=seed)
     policy = ActorCritic(NetworkSpec(features=FEATURES, hidden=tuple(HIDDEN)))
     learner = PPO(policy, env, settings, seed=seed)
-    rec = recorder(env)
+    rec = PhysicsRecorder(env)
     window.t_start = time.perf_counter()
     window.mark(learner.samples)
     collect = []
@@ -161,7 +160,6 @@ def run_plaid(settings: PPOSettings, window: Window, seed: int) -> dict:
     out["recording"] = rec
     out["collect_fraction"] = round(float(np.mean(collect)), 3) if collect else None
     out["torch_threads"] = {"rollout": 1, "update": settings.update_threads}
-    out["lanes"] = len(getattr(env, "lanes", [env]))
     return out
 
 
@@ -239,7 +237,6 @@ def main() -> int:
                     default=["dummy", "subproc"], help="SB3 vectorised envs to run")
     ap.add_argument("--sb3-threads", type=int, default=DEFAULT_THREADS,
                     help=f"torch threads for SB3 (default: torch's default, {DEFAULT_THREADS})")
-    ap.add_argument("--lanes", type=int, default=None, help="plaid's lanes (default: PPOSettings')")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
@@ -256,8 +253,6 @@ def main() -> int:
     overrides = {"target_kl": None}
     if args.num_envs is not None:
         overrides["num_envs"] = args.num_envs
-    if args.lanes is not None:
-        overrides["lanes"] = args.lanes
     settings = PPOSettings(**overrides)
 
     out = {
@@ -280,7 +275,6 @@ def main() -> int:
             "network": {"actor": HIDDEN, "critic": HIDDEN, "activation": "relu",
                         "shared": False},
             "num_envs": settings.num_envs,
-            "lanes": settings.lanes,
             "horizon": settings.horizon,
             "samples_per_update": settings.num_envs * settings.horizon,
             "minibatch": settings.minibatch,

@@ -104,50 +104,37 @@ def test_profile_ppo_splits_the_timed_wall_clock_into_parts_that_do_not_overlap(
     assert abs(sum(out["share"].values()) - 1.0) < 0.01
 
 
-def test_a_recording_in_lanes_merges_into_the_batchs_recording():
-    """The lanes' recordings side by side are what one batch's recorder saw (the lanes
-    step the batch's trajectories), and a replay in pieces is the replay in one."""
-    from common import LanesRecorder, Replayer
+def test_a_replay_in_pieces_is_the_replay_in_one():
+    """sim_throughput replays each slice of a pipeline right after it: piece by piece, the
+    replay ends in the state of the whole replay."""
+    from common import Replayer
 
-    from plaid_cli.sim.lanes import VecLanes
-
-    one, lanes = VecBiped(5, "flat", seed=2), VecLanes(5, "flat", seed=2, lanes=2)
-    r1, rl = PhysicsRecorder(one), LanesRecorder(lanes)
-    r1.start()
-    rl.start()
-    episodes = drive(one, 60)
-    assert drive(lanes, 60) == episodes > 0
-    r1.stop()
-    rl.stop()
-    assert len(rl.ctrls) == 60 and all(np.array_equal(a, b) for a, b in zip(r1.ctrls, rl.ctrls))
-    assert rl.resets.keys() == r1.resets.keys()
-    for k in r1.resets:
-        assert all(np.array_equal(a, b) for a, b in zip(r1.resets[k], rl.resets[k]))
-    assert all(np.array_equal(a, b) for a, b in zip(r1.initial, rl.initial))
-
+    env = VecBiped(5, "flat", seed=2)
+    rec = PhysicsRecorder(env)
+    rec.start()
+    assert drive(env, 60) > 0
+    rec.stop()
     whole, pieces = Replayer(5), Replayer(5)
-    whole.run(r1)
-    part = PhysicsRecorder(VecBiped(5, "flat", seed=2))  # fed r1's steps a piece at a time
-    part.initial, part.ctrls, part.resets = r1.initial, [], {}
-    for k, c in enumerate(r1.ctrls):
+    whole.run(rec)
+    part = PhysicsRecorder(VecBiped(5, "flat", seed=2))  # fed rec's steps a piece at a time
+    part.initial, part.ctrls, part.resets = rec.initial, [], {}
+    for k, c in enumerate(rec.ctrls):
         part.ctrls.append(c)
-        if k in r1.resets:
-            part.resets[k] = r1.resets[k]
+        if k in rec.resets:
+            part.resets[k] = rec.resets[k]
         if k % 17 == 16:
             pieces.run(part)
     pieces.run(part)
-    assert whole.steps == pieces.steps == 60
+    assert whole.steps == pieces.steps == 60 and rec.resets
     assert np.array_equal(whole.qpos, pieces.qpos)
+    assert not np.array_equal(whole.qpos, rec.initial[0])  # it moved
 
 
-def test_sim_throughput_and_ppo_lanes_report_every_measure():
-    import ppo_lanes  # benchmarks/ppo_lanes.py
+def test_sim_throughput_reports_every_measure():
     import sim_throughput  # benchmarks/sim_throughput.py
 
-    row = sim_throughput.measure(4, "flat", seconds=0.4, rounds=2, lanes=2)
-    for key in ("a_physics", "b_pipeline", "a2_replay", "b0_env", "a0_replay", "bL_lanes",
-                "aL_replay"):
+    row = sim_throughput.measure(4, "flat", seconds=0.4, rounds=2)
+    for key in ("a_physics", "b_pipeline", "a2_replay", "b0_env", "a0_replay"):
         assert row[f"{key}_steps_per_s"] > 0, key
-    assert row["lanes"] == 2 and row["ratio_bL_over_aL"] > 0
-    out = ppo_lanes.compare(4, [1, 2], rounds=1, warmup=0, seed=0)
-    assert set(out["samples_per_s"]) == {"1", "2"} and out["ratio_over_lanes_1"]["1"] == 1.0
+    assert row["ratio_b_over_a2"] > 0 and row["ratio_b0_over_a0"] > 0
+    assert row["mean_episode_length"] > 0

@@ -226,8 +226,7 @@ class Distiller(Learner):
             nonlocal expert_acted
             expert_acted += float(step.info.float().mean())
 
-        seen = self.rollout.collect(s.horizon, lambda obs, rows, t: self._act(obs, beta),
-                                    record)
+        seen = self.rollout.collect(s.horizon, lambda obs: self._act(obs, beta), record)
         self.samples += s.horizon * N
         t_collect = time.perf_counter() - t0
         with torch_threads(s.update_threads):

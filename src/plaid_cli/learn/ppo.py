@@ -36,10 +36,6 @@ class PPOSettings(LearnerSettings):
     max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
     target_kl: float | None = Field(0.05, gt=0, description="stop the epochs above this KL")
     min_std: float = Field(0.02, gt=0, description="floor of the exploration std")
-    lanes: int = Field(
-        2, ge=1, le=64,
-        description="blocks of envs collected on threads of their own, so that one block's "
-        "observations and policy run while another's physics does (1: one batch)")
 
 
 def gae(
@@ -79,37 +75,34 @@ class PPO(Learner):
     def value_scale(settings: PPOSettings) -> float:
         return 1.0  # the critic regresses returns of the reward as it is
 
-    def _act(self, obs: torch.Tensor, rows: slice, t: int) -> tuple[torch.Tensor, tuple]:
-        """A sample of the policy's Gaussian for the rows ``rows`` at step ``t`` (noise
-        drawn before the collection, so lanes stepping in any order draw the same), with
-        its mean (for the log-probability, taken once per rollout) and the critic's values
-        of ``obs``: one pass of the inputs for both networks."""
+    def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, tuple]:
+        """A sample of the policy's Gaussian, with its mean (for the log-probability, taken
+        once per rollout) and the critic's values of ``obs``: one pass of the inputs for
+        both networks."""
         mean, value = self.policy.mean_and_value(obs)
-        return mean + self.policy.std() * self._noise[t, rows], (mean, value)
+        noise = torch.randn(mean.shape, generator=self.generator)
+        return mean + self.policy.std() * noise, (mean, value)
 
     def iterate(self) -> dict[str, float]:
         s: PPOSettings = self.settings
         pol = self.policy
         T, N = s.horizon, self.env.num_envs
         t0 = time.perf_counter()
-        # one draw per step, in the order the steps once drew them
-        self._noise = torch.stack(
-            [torch.randn((N, self.env.act_dim), generator=self.generator) for _ in range(T)])
         mean_buf, val_buf = torch.zeros((T, N, self.env.act_dim)), torch.zeros((T, N))
         rew_buf, done_buf = torch.zeros((T, N)), torch.zeros((T, N))
 
         def record(step: Step) -> None:
-            t, r, rows = step.t, step.result, step.rows
-            mean_buf[t, rows], val_buf[t, rows] = step.info
+            t, r = step.t, step.result
+            mean_buf[t], val_buf[t] = step.info
             rew = torch.as_tensor(r.reward, dtype=torch.float32)
             if r.truncated.any():  # time limit: the episode would go on; bootstrap
                 idx = np.flatnonzero(r.truncated)
                 fin = torch.as_tensor(r.final_obs[idx])
                 rew[idx] += s.gamma * pol.value(fin)
-            rew_buf[t, rows] = rew
-            done_buf[t, rows] = torch.as_tensor(r.done, dtype=torch.float32)
+            rew_buf[t] = rew
+            done_buf[t] = torch.as_tensor(r.done, dtype=torch.float32)
 
-        seen = self.rollout.collect(T, self._act, record, lanes=True)
+        seen = self.rollout.collect(T, self._act, record)
         with torch.no_grad():
             last_value = pol.value(self.rollout.obs)
             # the behaviour policy's log-probabilities, for the whole rollout at once (the

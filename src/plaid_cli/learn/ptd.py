@@ -242,7 +242,7 @@ class PTD(Learner):
             if len(self.buffer) >= max(s.learning_starts, s.batch_size):
                 self.credit += self.env.num_envs
 
-        seen = self.rollout.collect(steps, lambda obs, rows, t: self.explore(obs), record)
+        seen = self.rollout.collect(steps, self.explore, record)
         self.policy.update_norm(seen.obs)  # fold the new observations into the input statistics
         return sums
 

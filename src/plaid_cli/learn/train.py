@@ -33,7 +33,7 @@ from ..policy import artifact
 from ..policy.networks import ActorCritic, NetworkSpec
 from ..sim.rewards import RewardConfig
 from ..sim.tasks import TaskSpec, get_task
-from ..sim.lanes import make_env
+from ..sim.vec import VecBiped
 from . import tblog
 from .base import make_settings
 from .registry import learners
@@ -284,9 +284,8 @@ class Trainer:
         cfg, s = self.cfg, self.settings
         torch.manual_seed(cfg.seed)
         torch.set_num_threads(1)
-        # PPO collects in lanes (a VecLanes); the other learners step one batch
-        self.env = make_env(s.num_envs, _split_tasks(self.specs, s.num_envs),
-                            lanes=getattr(s, "lanes", 1), reward=cfg.reward, seed=cfg.seed)
+        self.env = VecBiped(s.num_envs, _split_tasks(self.specs, s.num_envs),
+                            reward=cfg.reward, seed=cfg.seed)
         self.resumed = resume
         if resume:
             policy, ck_manifest, extra = artifact.load_checkpoint(self.files["checkpoint"])

@@ -2,7 +2,8 @@
 
 (a) physics bound: N envs advanced by ``mujoco.batch`` alone (constant PD targets, no
     per-env Python), restored to their initial states at the pipeline's mean episode
-    length so that both see the same mix of standing and falling states;
+    length (in an untimed first slice of (b)) so that both see the same mix of standing
+    and falling states;
 (b) the training pipeline: ``VecBiped.step`` (observations, reward terms, termination,
     auto-resets with new terrains) plus one batched forward of a 512x256 MLP policy;
 (b0) the env pipeline alone: ``VecBiped.step`` on actions drawn before the clock starts

@@ -160,6 +160,7 @@ class Replayer:
         self.steps, self.seconds = 0, 0.0
 
     def run(self, rec: PhysicsRecorder) -> None:
+        """``rec``: anything with a recorder's ``initial``, ``ctrls`` and ``resets``."""
         import mujoco
 
         from plaid_cli.sim import biped

@@ -163,14 +163,15 @@ def measure(n: int, task: str, seconds: float, rounds: int) -> dict:
     b.rec.start()
     a = PhysicsBound(n, task, period)
     flat = task == "flat"  # a replay meets the recorded ground only where it is the same
-    replays = {id(m): Replayer(n, task) for m in (b, b0)} if flat else {}
+    # each pipeline with the replay of its physics (none off flat ground)
+    pairs = [(m, Replayer(n, task) if flat else None) for m in (b, b0)]
     piece = seconds / rounds
     for _ in range(rounds):
         a.run(piece)
-        for m in (b, b0):
+        for m, rep in pairs:
             m.run(piece)
-            if flat:
-                replays[id(m)].run(m.rec)
+            if rep is not None:
+                rep.run(m.rec)
 
     def rate(x) -> float:
         return round(x.steps_per_s, 1)
@@ -178,7 +179,7 @@ def measure(n: int, task: str, seconds: float, rounds: int) -> dict:
     def ratio(x, y) -> float | None:
         return round(x.steps_per_s / y.steps_per_s, 3) if y is not None else None
 
-    a2, a0 = (replays.get(id(m)) for m in (b, b0))
+    (_, a2), (_, a0) = pairs
     out = {
         "envs": n,
         "a_physics_steps_per_s": rate(a),
@@ -192,8 +193,9 @@ def measure(n: int, task: str, seconds: float, rounds: int) -> dict:
         "a0_replay_steps_per_s": rate(a0) if a0 else None,
         "ratio_b0_over_a0": ratio(b0, a0),
     }
-    for m in (a, b, b0, *replays.values()):
-        m.env.close()
+    for m in (a, b, b0, a2, a0):
+        if m is not None:
+            m.env.close()
     return out
 
 

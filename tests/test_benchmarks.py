@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -116,8 +117,8 @@ def test_a_replay_in_pieces_is_the_replay_in_one():
     rec.stop()
     whole, pieces = Replayer(5), Replayer(5)
     whole.run(rec)
-    part = PhysicsRecorder(VecBiped(5, "flat", seed=2))  # fed rec's steps a piece at a time
-    part.initial, part.ctrls, part.resets = rec.initial, [], {}
+    # what a replay reads of a recording, fed rec's steps a piece at a time
+    part = SimpleNamespace(initial=rec.initial, ctrls=[], resets={})
     for k, c in enumerate(rec.ctrls):
         part.ctrls.append(c)
         if k in rec.resets:

@@ -166,17 +166,23 @@ def test_nothing_imports_the_cli():
 #: modules may import when they are imported (every part may import the package root,
 #: for its version). What a part runs later, inside a function, is free: the runner and
 #: the CLI reach the learners, the simulator and the policies that way.
+#: the floor every part may stand on: errors, the bounds of user input (limits), where and
+#: how files are written (fileio: atomic writes, locks; outputs: what may be written)
+FLOOR = {"errors", "limits", "fileio", "outputs"}
 LAYERS = {
     "errors": set(),
-    "curriculum": {"errors"},
-    "sim": {"errors"},
-    "policy": {"errors", "sim"},
-    "learn": {"errors", "sim", "policy"},
-    "evaluate": {"errors", "sim", "policy"},
-    "runner": {"errors", "curriculum"},
-    "report": {"errors"},
-    "ui": {"errors"},
-    "cli_args": {"errors"},
+    "limits": set(),
+    "fileio": {"errors"},
+    "outputs": {"errors"},
+    "curriculum": FLOOR,
+    "sim": FLOOR,
+    "policy": FLOOR | {"sim"},
+    "learn": FLOOR | {"sim", "policy"},
+    "evaluate": FLOOR | {"sim", "policy"},
+    "runner": FLOOR | {"curriculum"},
+    "report": FLOOR,
+    "ui": FLOOR,
+    "cli_args": FLOOR,
 }
 LAYERS["cli"] = set(LAYERS)  # the top: any part (most of them inside its commands)
 #: third-party packages a part must not import when it is imported: the curriculum is

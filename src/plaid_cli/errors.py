@@ -24,3 +24,11 @@ class SimulationError(PlaidError):
 
 class ArtifactError(PlaidError):
     """A policy or checkpoint file is missing, corrupt, tampered, foreign or too new."""
+
+
+class EnvironmentFault(PlaidError):
+    """The machine refused an operation plaid needed: a read-only or full disk, a denied
+    permission, an unreadable file. Not a bug and not bad input: the message names the
+    path and what to do, and nothing partial was left behind."""
+
+    exit_code = 4

@@ -71,7 +71,8 @@ def test_train_writes_events_only_when_asked_and_a_fresh_run_replaces_them(tmp_p
     assert_events_match_rows(run, rows_of(out))
     assert len(rows_of(out)) == 3  # 192 samples = 3 updates of 4 x 16
 
-    train(cfg(out, tensorboard=tmp_path / "tb", seed=1))  # the same run name, afresh
+    # the same run name, afresh (replacing the policy is asked for: force)
+    train(cfg(out, tensorboard=tmp_path / "tb", seed=1), force=True)
     assert len(list(run.glob(EVENTS))) == 1
     assert_events_match_rows(run, rows_of(out))
 

@@ -17,8 +17,12 @@ from rich.table import Table
 class TrainProgress:
     """Samples, samples/s, mean reward per step, episode length and ETA of a training run.
 
-    ``update(row)`` takes the trainer's per-update metrics row. Off a terminal (CI, a pipe,
-    a log file) it prints one line every ``every_s`` seconds instead of redrawing.
+    ``update(row)`` takes the trainer's per-update metrics row; ``notice(level, text)``
+    the trainer's notices (``train(on_notice=...)``: a budget rounded up to whole
+    iterations, a damaged checkpoint set aside), printed above the bar. Off a terminal
+    (CI, a pipe, a log file) it prints one line every ``every_s`` seconds instead of
+    redrawing. Training runs whole iterations, so it may pass ``total``: the total then
+    grows to what was done, and the ETA never goes below 0.
     """
 
     def __init__(self, console: Console, total: int, title: str = "training", every_s: float = 15.0):
@@ -56,21 +60,37 @@ class TrainProgress:
         if self._progress is not None:
             self._progress.__exit__(*exc)
 
+    def set_total(self, total: int) -> None:
+        """The samples the run will train (its budget rounded up to whole iterations)."""
+        self.total = int(total)
+        if self._progress is not None:
+            self._progress.update(self._task, total=self.total)
+
+    def notice(self, level: str, text: str) -> None:
+        """A line from the trainer: ``warning: ...`` for a warning, else as it is."""
+        line = f"warning: {text}" if level == "warning" else text
+        if self._progress is not None:
+            self._progress.console.print(line, markup=False, highlight=False)
+        else:
+            print(line, file=sys.stderr, flush=True)
+
     def update(self, row: dict) -> None:
         self._reward = row.get("charts/reward_per_step", self._reward)
         self._length = row.get("charts/episode_length", self._length)
         samples = row["samples"]
+        if samples > self.total:  # a last whole iteration past the budget
+            self.set_total(samples)
         sps = samples / max(row.get("wall_s", 0.0), 1e-9)
         if self._progress is not None:
             self._progress.update(
-                self._task, completed=min(samples, self.total), sps=sps,
+                self._task, completed=samples, sps=sps,
                 reward=self._reward, length=self._length,
             )
             return
         now = time.monotonic()
         if now - self._last_print >= self.every_s or samples >= self.total:
             self._last_print = now
-            eta = (self.total - samples) / max(sps, 1e-9)
+            eta = max(0.0, (self.total - samples) / max(sps, 1e-9))
             print(
                 f"{self.title}: {samples:,}/{self.total:,} samples  {sps:,.0f}/s  "
                 f"reward/step {self._reward:.3f}  ep len {self._length:.0f}  eta {eta:.0f} s",

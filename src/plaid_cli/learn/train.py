@@ -5,13 +5,23 @@ Files next to the output ``OUT.pt``:
 - ``OUT.ckpt.pt`` — the latest checkpoint (policy, optimiser, counters, random streams),
   written atomically every ``checkpoint_every_s`` seconds, on Ctrl-C / SIGTERM, and
   removed once ``OUT.pt`` is in place. ``--resume`` continues from it with nothing lost
-  but the episodes in flight (they restart).
+  but the episodes in flight (they restart). ``OUT.ckpt.prev.pt`` is the one before it
+  (a hard link made before each new checkpoint replaces it): a checkpoint that fails to
+  load is moved aside to ``OUT.ckpt.pt.damaged``, with a warning, and the run goes on from
+  the previous one, or from scratch when none is good.
+- ``OUT.pt.lock`` — held (``flock``) by the one process training ``OUT`` (see
+  :func:`plaid_cli.fileio.output_lock`); a second writer exits 3 at once, naming it.
 - ``OUT.metrics.jsonl`` and ``OUT.metrics.csv`` — one row per update (``charts/...``,
   ``losses/...``), appended on resume; TensorBoard events of the same rows too when asked
   for (``tensorboard``: ``DIR/<run>``, see ``tblog.py``).
 
 With several tasks the envs are split across them (the paper's MultiTasker baseline);
 ``init`` (``--from``) fine-tunes an existing policy (the transfer step of PLAID).
+
+Before any training ``train()`` checks the output: not a folder, not one of the run's
+inputs (``--from``, an expert; not even with ``force``), a folder it can write in, and no
+existing file unless ``force`` (or the run store's step that owns it). Every file is
+written through :mod:`plaid_cli.fileio` (atomic; a full disk is an EnvironmentFault).
 """
 
 from __future__ import annotations
@@ -19,7 +29,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import signal
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -28,7 +40,8 @@ from typing import Any, Callable
 
 import torch
 
-from ..errors import ConfigError, PlaidError
+from .. import fileio
+from ..errors import ArtifactError, ConfigError, EnvironmentFault, PlaidError
 from ..policy import artifact
 from ..policy.networks import ActorCritic, NetworkSpec
 from ..sim.rewards import RewardConfig
@@ -78,12 +91,61 @@ class TrainConfig:
 
 
 def paths(out: Path) -> dict[str, Path]:
+    """The files of a run beside its output: the checkpoint, the previous checkpoint and
+    the metrics (the lock is :func:`plaid_cli.fileio.lock_path`)."""
     stem = out.name[: -len(".pt")] if out.name.endswith(".pt") else out.name
     return {
         "checkpoint": out.with_name(stem + ".ckpt.pt"),
+        "previous": out.with_name(stem + ".ckpt.prev.pt"),
         "jsonl": out.with_name(stem + ".metrics.jsonl"),
         "csv": out.with_name(stem + ".metrics.csv"),
     }
+
+
+#: ``on_notice(level, text)``: ``level`` is "info" (a budget rounded up to whole
+#: iterations, stale temporary files removed) or "warning" (a damaged checkpoint)
+OnNotice = Callable[[str, str], None]
+
+
+def print_warnings(level: str, text: str) -> None:
+    """The default ``on_notice``: warnings on stderr, information dropped."""
+    if level == "warning":
+        print(f"warning: {text}", file=sys.stderr, flush=True)
+
+
+def _iteration(settings: Any) -> tuple[int, str] | None:
+    """Samples per learner iteration and how they are made (``num_envs x horizon``), from
+    the settings of a learner that iterates that way (PPO, distillation: ``horizon``; PTD:
+    ``steps_per_iterate``); None for one that does not say."""
+    n = getattr(settings, "num_envs", None)
+    for key in ("horizon", "steps_per_iterate"):
+        t = getattr(settings, key, None)
+        if isinstance(n, int) and isinstance(t, int) and n * t > 0:
+            return n * t, f"num_envs x {key}"
+    return None
+
+
+def _rounded(samples: int, settings: Any) -> tuple[int, str | None]:
+    """The samples a budget trains (whole iterations) and, when that is more, the notice."""
+    it = _iteration(settings)
+    if it is None:
+        return int(samples), None
+    per, how = it
+    planned = -(-int(samples) // per) * per
+    if planned == samples:
+        return planned, None
+    return planned, (f"{samples:,} samples asked; trains {planned:,}: whole iterations of "
+                     f"{per:,} ({how})")
+
+
+def planned_samples(cfg: TrainConfig) -> int:
+    """The samples ``train(cfg)`` trains: its budget rounded up to whole iterations (each
+    iteration collects ``num_envs x horizon`` samples). For a progress display's total."""
+    registry = learners()
+    if cfg.algo not in registry:
+        return int(cfg.samples)
+    settings = make_settings(registry[cfg.algo][1], cfg.settings, cfg.algo)
+    return _rounded(cfg.samples, settings)[0]
 
 
 class MetricsLog:
@@ -91,28 +153,44 @@ class MetricsLog:
     metrics."""
 
     def __init__(self, files: dict[str, Path], tb: tblog.EventLog | None = None):
-        self.jsonl = open(files["jsonl"], "a", buffering=1)
-        self.csv_path = files["csv"]
+        self.jsonl_path, self.csv_path = files["jsonl"], files["csv"]
         self._csv_keys: list[str] | None = None
-        if self.csv_path.exists() and self.csv_path.stat().st_size:
-            with open(self.csv_path) as f:
-                self._csv_keys = next(csv.reader(f), None)
-        self.csv = open(self.csv_path, "a", newline="", buffering=1)
+        try:
+            self.jsonl = open(self.jsonl_path, "a", buffering=1)
+        except OSError as e:
+            raise fileio.fault(self.jsonl_path, "open", e) from None
+        try:
+            if self.csv_path.exists() and self.csv_path.stat().st_size:
+                with open(self.csv_path) as f:
+                    self._csv_keys = next(csv.reader(f), None)
+            self.csv = open(self.csv_path, "a", newline="", buffering=1)
+        except OSError as e:
+            self.jsonl.close()
+            raise fileio.fault(self.csv_path, "open", e) from None
         self.tb = tb
 
     def write(self, row: dict[str, float]) -> None:
-        self.jsonl.write(json.dumps(row) + "\n")
-        if self._csv_keys is None:  # fixed columns: episode figures may be absent at first
-            head = ["samples", "updates", "wall_s", *EpisodeStats.KEYS]
-            self._csv_keys = head + sorted(k for k in row if k not in head)
-            csv.writer(self.csv).writerow(self._csv_keys)
-        csv.writer(self.csv).writerow([row.get(k, "") for k in self._csv_keys])
+        try:
+            self.jsonl.write(json.dumps(row) + "\n")
+        except OSError as e:  # a full disk: the checkpoints written so far are intact
+            raise fileio.fault(self.jsonl_path, "append to", e) from None
+        try:
+            if self._csv_keys is None:  # fixed columns: episode figures may be absent at first
+                head = ["samples", "updates", "wall_s", *EpisodeStats.KEYS]
+                self._csv_keys = head + sorted(k for k in row if k not in head)
+                csv.writer(self.csv).writerow(self._csv_keys)
+            csv.writer(self.csv).writerow([row.get(k, "") for k in self._csv_keys])
+        except OSError as e:
+            raise fileio.fault(self.csv_path, "append to", e) from None
         if self.tb is not None:
             self.tb.write(row)
 
     def close(self) -> None:
-        self.jsonl.close()
-        self.csv.close()
+        for f in (self.jsonl, self.csv):
+            try:  # line-buffered: nothing is left to flush but a failed row's rest
+                f.close()
+            except OSError:
+                pass
         if self.tb is not None:
             self.tb.close()
 
@@ -256,27 +334,115 @@ class Trainer:
                 update={"anneal_updates": anneal_updates_for(self.settings, cfg.samples)})
         self.tb_root = tblog.root_dir(cfg.tensorboard)
         self.elapsed = 0.0
+        #: the samples this run trains: the budget rounded up to whole iterations
+        self.planned_samples, self.budget_notice = _rounded(cfg.samples, self.settings)
+        #: where notices go (``train(on_notice=...)``); by default warnings to stderr
+        self.notify: OnNotice = print_warnings
+        #: the checkpoint a resume loads: (its path, what load_checkpoint returned)
+        self.resume_from: tuple[Path, tuple] | None = None
 
-    def check_files(self, resume: bool, force: bool) -> bool | None:
+    # -- the output, before any work ---------------------------------------------------
+    def inputs(self) -> list[tuple[str, Path]]:
+        """The files this run reads: (``--from`` / ``init`` / ``expert``, path)."""
+        found = [("expert", Path(p)) for _, p in self.cfg.experts]
+        if self.cfg.init is not None:
+            found.insert(0, ("--from" if not self.distill else "init", Path(self.cfg.init)))
+        return found
+
+    def check_target(self) -> None:
+        """Refuse an output that is a folder or one of the run's inputs (whatever
+        ``force`` says), and one in a folder this process cannot write in
+        (EnvironmentFault); before the lock and before any training."""
+        out = self.cfg.out
+        if out.is_dir():
+            raise PlaidError(f"-o {out} is a folder; give the path of a policy file (e.g. "
+                             f"{out / 'policy.pt'})")
+        for what, src in self.inputs():
+            if _same_file(out, src):
+                raise PlaidError(
+                    f"-o {out} is also an input of this run ({what} {src}); writing it would "
+                    "destroy that input, so it is refused even with --force; give another -o")
+        fileio.check_writable(out.parent, out)
+
+    def clean_temps(self) -> None:
+        """Remove the temporary files a killed writer of this output left (with the
+        output's lock held, so none is a live writer's)."""
+        out = self.cfg.out
+        names = [out.name] + [p.name for p in self.files.values()]
+        removed = [p for n in names for p in fileio.clean_stale_temps(out.parent, n)]
+        for legacy in (self.files["jsonl"], self.files["csv"]):  # older plaid: NAME.tmp
+            old = legacy.with_name(legacy.name + ".tmp")
+            if old.is_file():
+                old.unlink(missing_ok=True)
+                removed.append(old)
+        if removed:
+            self.notify("info", f"removed {len(removed)} temporary file(s) an interrupted "
+                        f"writer of {out} left: {', '.join(p.name for p in removed)}")
+
+    def check_files(self, resume: bool, force: bool, overwrite: bool | None = None
+                    ) -> bool | None:
         """Whether to resume (None: the run finished already, nothing to do); clears the
-        metrics of a fresh run and makes the output's folder."""
-        cfg, ckpt = self.cfg, self.files["checkpoint"]
-        if ckpt.exists() and not resume and not force:
+        metrics of a fresh run. ``force``: discard an interrupted run's checkpoints and
+        replace an existing output; ``overwrite`` (default: ``force``, or a run store's
+        step, which owns its artifact) replaces an existing output only. A checkpoint that
+        fails to load is moved aside (see :meth:`usable_checkpoint`)."""
+        cfg = self.cfg
+        if overwrite is None:
+            overwrite = force or cfg.lineage.get("step") is not None
+        found = None
+        if force and not resume:
+            for key in ("checkpoint", "previous"):
+                self.files[key].unlink(missing_ok=True)
+        else:
+            found = self.usable_checkpoint()
+        if found is not None and not resume:
             raise PlaidError(
-                f"{ckpt} holds an interrupted run of {cfg.out}; rerun with --resume to "
+                f"{found[0]} holds an interrupted run of {cfg.out}; rerun with --resume to "
                 "continue it, or --force to discard it and start over"
             )
-        if resume and not ckpt.exists():
+        if resume and found is None:
             if cfg.out.exists():
                 return None
             resume = False
+        if not resume and cfg.out.exists() and not overwrite:
+            raise PlaidError(f"{cfg.out} exists ({_describe(cfg.out)}); give another -o, "
+                             "or --force to replace it")
         if not resume:
             for key in ("jsonl", "csv"):
                 self.files[key].unlink(missing_ok=True)
-        cfg.out.parent.mkdir(parents=True, exist_ok=True)
+        self.resume_from = found
         if self.tb_root is not None:
             tblog.require()  # before any work: says how to install it
         return resume
+
+    def usable_checkpoint(self) -> tuple[Path, tuple] | None:
+        """The newest checkpoint that loads (``OUT.ckpt.pt``, else ``OUT.ckpt.prev.pt``)
+        and what it holds, or None. One that fails to load is reported (a warning) and
+        moved aside to ``NAME.damaged``, so that it can never wedge the output; one the
+        machine will not let us read, or one from a newer plaid, is an error instead."""
+        damaged = []
+        for key in ("checkpoint", "previous"):
+            path = self.files[key]
+            if not path.exists():
+                continue
+            try:
+                loaded = artifact.load_checkpoint(path)
+            except ArtifactError as e:
+                if isinstance(e, EnvironmentFault) or _newer_format(path):
+                    raise
+                dest = _move_aside(path)
+                damaged.append(path)
+                self.notify("warning", f"the checkpoint {path} cannot be loaded ({e}); moved "
+                            f"it aside to {dest.name}")
+                continue
+            if damaged:
+                self.notify("warning", f"going on from the previous checkpoint {path} "
+                            f"({loaded[1]['samples']:,} samples)")
+            return path, loaded
+        if damaged:
+            self.notify("warning", f"no good checkpoint of {self.cfg.out} is left: it "
+                        "trains from scratch (its metrics start over)")
+        return None
 
     def setup(self, resume: bool) -> None:
         """The env and the learner: a fresh policy (or the init's), or the checkpoint's
@@ -288,7 +454,10 @@ class Trainer:
                             reward=cfg.reward, seed=cfg.seed)
         self.resumed = resume
         if resume:
-            policy, ck_manifest, extra = artifact.load_checkpoint(self.files["checkpoint"])
+            if self.resume_from is None:  # setup() called without check_files()
+                self.resume_from = (self.files["checkpoint"],
+                                    artifact.load_checkpoint(self.files["checkpoint"]))
+            policy, ck_manifest, extra = self.resume_from[1]
             self.parents = ck_manifest["lineage"]["parents"]
             for rng, state in zip(self.env.rngs, extra["env_rngs"]):
                 rng.bit_generator.state = state
@@ -368,8 +537,10 @@ class Trainer:
             "env_rngs": [rng.bit_generator.state for rng in self.env.rngs],
             "elapsed": self.elapsed,
         }
-        artifact.save_checkpoint(self.files["checkpoint"], self.learner.policy, extra,
-                                 **self.manifest_fields())
+        ckpt = self.files["checkpoint"]
+        if ckpt.exists():
+            _keep_previous(ckpt, self.files["previous"])
+        artifact.save_checkpoint(ckpt, self.learner.policy, extra, **self.manifest_fields())
 
     def finish(self) -> dict:
         """Evaluate the policy on each task, write it, drop the checkpoint; returns the
@@ -386,7 +557,8 @@ class Trainer:
                 evaluation[t.name] = r
         manifest = artifact.save_policy(cfg.out, policy, evaluation=evaluation,
                                         **self.manifest_fields())
-        self.files["checkpoint"].unlink(missing_ok=True)
+        for key in ("checkpoint", "previous"):
+            self.files[key].unlink(missing_ok=True)
         return manifest
 
 
@@ -395,30 +567,120 @@ def train(
     resume: bool = False,
     force: bool = False,
     on_update: Callable[[dict], None] | None = None,
+    on_notice: OnNotice | None = None,
+    overwrite: bool | None = None,
 ) -> dict:
-    """Run (or resume) a training run; returns the final artifact's manifest."""
+    """Run (or resume) a training run; returns the final artifact's manifest.
+
+    The output is checked first (:meth:`Trainer.check_target`), then its lock is held for
+    the whole run (a second writer: exit 3, see :func:`plaid_cli.fileio.output_lock`).
+    ``on_notice(level, text)`` gets what the caller should show: the budget rounded up to
+    whole iterations ("info", before training), damaged checkpoints ("warning"); by
+    default warnings go to stderr. ``force`` / ``overwrite``: see
+    :meth:`Trainer.check_files`.
+    """
     trainer = Trainer(cfg)
-    resume_it = trainer.check_files(resume, force)
-    if resume_it is None:
-        return artifact.read_manifest(cfg.out)  # finished already: nothing to do
-    trainer.setup(resume_it)
-    trainer.loop(on_update)
-    return trainer.finish()
+    trainer.notify = on_notice or print_warnings
+    trainer.check_target()
+    with fileio.output_lock(cfg.out, cfg.command or f"training {cfg.out}"):
+        trainer.clean_temps()
+        resume_it = trainer.check_files(resume, force, overwrite)
+        if resume_it is None:
+            return artifact.read_manifest(cfg.out)  # finished already: nothing to do
+        if trainer.budget_notice:
+            trainer.notify("info", trainer.budget_notice)
+        trainer.setup(resume_it)
+        trainer.loop(on_update)
+        return trainer.finish()
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (also through links and ``..``)."""
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+        return a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
+def _describe(path: Path) -> str:
+    """What an existing output is, for the message that refuses to replace it."""
+    try:
+        m = artifact.read_manifest(path)
+    except PlaidError:
+        return "not a readable plaid policy"
+    return (f"a {m.get('kind', 'policy')} made {m.get('created', '?')}, {m.get('samples', 0):,} "
+            f"samples of {m.get('learner')} on {', '.join(m.get('tasks') or []) or '?'}")
+
+
+def _newer_format(path: Path) -> bool:
+    """Whether a file that failed to load was written by a newer plaid (not damage)."""
+    from ..policy.migrate import FORMAT_VERSION
+    from ..policy.storage import load_raw
+
+    try:
+        raw = load_raw(path)
+    except PlaidError:
+        return False
+    version = raw.get("plaid_artifact") if isinstance(raw, dict) else None
+    return isinstance(version, int) and not isinstance(version, bool) and \
+        version > FORMAT_VERSION
+
+
+def _move_aside(path: Path) -> Path:
+    """Rename a damaged file to ``NAME.damaged`` (``NAME.damaged-<time>`` if taken)."""
+    dest = path.with_name(path.name + ".damaged")
+    if dest.exists():
+        stamp = time.strftime("%Y%m%dT%H%M%S")
+        dest = path.with_name(f"{path.name}.damaged-{stamp}")
+        k = 1
+        while dest.exists():
+            k += 1
+            dest = path.with_name(f"{path.name}.damaged-{stamp}-{k}")
+    try:
+        os.replace(path, dest)
+    except OSError as e:
+        raise fileio.fault(path, "move aside the damaged checkpoint", e) from None
+    return dest
+
+
+def _keep_previous(ckpt: Path, prev: Path) -> None:
+    """Make ``prev`` the checkpoint now at ``ckpt`` before a new one replaces it: a hard
+    link (no copy, and ``ckpt`` is never missing), or a copy where links are refused."""
+    tmp = prev.with_name(f".{prev.name}.{os.getpid()}.link{fileio.TEMP_SUFFIX}")
+    try:
+        tmp.unlink(missing_ok=True)
+        try:
+            os.link(ckpt, tmp)
+        except OSError:  # a file system without hard links
+            fileio.write_bytes(prev, ckpt.read_bytes())
+            return
+        os.replace(tmp, prev)
+        tmp.unlink(missing_ok=True)  # left when prev already was this very file
+    except OSError as e:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise fileio.fault(prev, "write", e) from None
 
 
 def _truncate_metrics(files: dict[str, Path], samples: int) -> None:
-    """Keep the metrics rows up to a checkpoint's sample count (atomically rewritten)."""
-    import os
-
+    """Keep the metrics rows up to a checkpoint's sample count (atomically rewritten); a
+    row cut short by a kill (after the checkpoint) goes too."""
     for key in ("jsonl", "csv"):
         f = files[key]
         if not f.exists():
             continue
-        lines = f.read_text().splitlines(keepends=True)
-        if key == "jsonl":
-            keep = [ln for ln in lines if ln.strip() and json.loads(ln)["samples"] <= samples]
-        else:
-            keep = lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= samples]
-        tmp = f.with_name(f.name + ".tmp")
-        tmp.write_text("".join(keep))
-        os.replace(tmp, f)
+        with fileio.reading(f, "metrics file"):
+            lines = f.read_text().splitlines(keepends=True)
+        keep = lines[:1] if key == "csv" else []
+        for ln in lines[1:] if key == "csv" else lines:
+            try:
+                n = json.loads(ln)["samples"] if key == "jsonl" else int(ln.split(",", 1)[0])
+            except (ValueError, KeyError, TypeError):
+                continue
+            if n <= samples:  # written before the checkpoint: whole rows
+                keep.append(ln)
+        fileio.write_text(f, "".join(keep))

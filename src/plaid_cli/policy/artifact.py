@@ -343,6 +343,20 @@ def _fit_problems(wanted: Mapping[str, torch.Tensor], state_dict: Mapping[str, A
     return parts
 
 
+def _check_finite(path: Path, state_dict: Mapping[str, torch.Tensor]) -> None:
+    """Refuse weights holding NaN or inf (a diverged training): such a policy would only
+    fail later, far from its file, as non-finite actions."""
+    bad = [k for k, t in sorted(state_dict.items())
+           if t.is_floating_point() and not bool(torch.isfinite(t).all())]
+    if bad:
+        raise ArtifactError(
+            f"{path}: its weights hold NaN or inf ({', '.join(bad[:5])}"
+            + (f" and {len(bad) - 5} more" if len(bad) > 5 else "")
+            + "); the training that made it diverged; do not use it: re-create it, or use "
+            "an earlier policy or checkpoint"
+        )
+
+
 def _build(path: Path, manifest: dict[str, Any], state_dict: dict) -> ActorCritic:
     """The ActorCritic the manifest describes, with the file's weights loaded strictly."""
     check_observation_fit(manifest, path)
@@ -370,6 +384,7 @@ def _build(path: Path, manifest: dict[str, Any], state_dict: dict) -> ActorCriti
             "input index differs from this plaid's); it was made for another observation "
             "layout"
         )
+    _check_finite(path, state_dict)
     policy.load_state_dict(state_dict, strict=True)
     clip = (manifest.get("normalization") or {}).get("clip")
     if isinstance(clip, (int, float)):

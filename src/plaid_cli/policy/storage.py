@@ -10,10 +10,9 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 import pickle
 import pickletools
-import tempfile
+import re
 import warnings
 import zipfile
 from collections import OrderedDict
@@ -24,7 +23,20 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..errors import ArtifactError
+from .. import fileio
+from ..errors import ArtifactError, EnvironmentFault
+
+
+class ArtifactWriteFault(ArtifactError, EnvironmentFault):
+    """A policy or checkpoint file the machine would not let plaid write (a full disk, a
+    read-only or denied folder): an environment fault (exit code 4) that callers catching
+    ArtifactError for a file also see; the earlier file is unchanged."""
+
+
+class UnreadableArtifact(ArtifactError, EnvironmentFault):
+    """A policy or checkpoint file the machine will not let plaid read (permissions):
+    an ArtifactError for the callers that skip bad files, and an environment fault (exit
+    code 4), not damage: it is never moved aside as a damaged checkpoint."""
 
 
 # --------------------------------------------------------------------------- hashing
@@ -104,57 +116,19 @@ def check_plain(value: Any, where: str) -> None:
     )
 
 
-def _fsync_folder(folder: Path) -> None:
-    """Make a rename in ``folder`` durable (POSIX; folders cannot be opened on Windows)."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 def write_atomic(path: Path, payload: dict) -> None:
-    """torch.save to a temp file beside ``path``, fsync, then rename over it.
+    """``torch.save`` to a temporary file beside ``path``, fsync, then rename over it
+    (:func:`plaid_cli.fileio.atomic_write`).
 
     A crash or a full disk mid-write leaves the old file (if any) untouched and no partial
-    file under the final name: readers see the old artifact or the new one, never half.
+    file under the final name: readers see the old artifact or the new one, never half. A
+    write the machine refuses (no space: torch reports it as a RuntimeError "file write
+    failed"; a read-only or denied folder) is an EnvironmentFault naming ``path``.
     """
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ArtifactError(
-            f"could not create the folder {path.parent} for {path}: {e.strerror or e}; "
-            "check the path and its permissions"
-        ) from e
-    tmp_name: str | None = None
-    try:
-        with tempfile.NamedTemporaryFile(
-            dir=path.parent, prefix=f".{path.name}.", suffix=".tmp", delete=False
-        ) as f:
-            tmp_name = f.name
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp_name, 0o644)  # temp files are private; an artifact is for sharing
-        os.replace(tmp_name, path)
-        tmp_name = None
-    except OSError as e:
-        raise ArtifactError(
-            f"could not write {path}: {e.strerror or e}; check free disk space and "
-            "permissions (any earlier file at that path was left unchanged)"
-        ) from e
-    finally:
-        if tmp_name is not None:
-            try:
-                os.unlink(tmp_name)
-            except FileNotFoundError:
-                pass
-    _fsync_folder(path.parent)
+        fileio.atomic_write(Path(path), lambda f: torch.save(payload, f))
+    except EnvironmentFault as e:
+        raise ArtifactWriteFault(str(e)) from None
 
 
 # --------------------------------------------------------------------------- reading
@@ -204,6 +178,39 @@ def pickle_globals(path: Path) -> list[str] | None:
     return found or None
 
 
+def _safe_global_names() -> set[str]:
+    """The globals ``torch.load(weights_only=True)`` allows (torch's own allowlist and any
+    added with ``torch.serialization.add_safe_globals``), as ``module.name``."""
+    names: set[str] = set()
+    try:  # torch's default allowlist; no public accessor exists for it
+        from torch import _weights_only_unpickler as wou
+
+        names |= set(wou._get_allowed_globals())
+    except Exception:  # noqa: BLE001 - another torch version: fall back to the basics
+        names |= {"collections.OrderedDict", "torch._utils._rebuild_tensor_v2",
+                  "torch._utils._rebuild_parameter", "torch.Size", "torch.device"}
+    for g in torch.serialization.get_safe_globals():  # public: the user-added ones
+        obj, name = g if isinstance(g, tuple) else (g, None)
+        names.add(name or f"{getattr(obj, '__module__', '')}.{getattr(obj, '__name__', '')}")
+    return names
+
+
+def unsafe_globals(path: Path, imported: list[str]) -> list[str]:
+    """Of the globals a file's pickle imports, those ``weights_only`` loading refuses
+    (what makes a file suspect; tensors' rebuild functions, storages and OrderedDict are
+    harmless and not listed). ``?``: a global named by computed strings."""
+    unsafe: set[str] = set()
+    if zipfile.is_zipfile(path):
+        try:  # torch's public check of a zip checkpoint, without unpickling it
+            unsafe |= set(torch.serialization.get_unsafe_globals_in_checkpoint(path))
+        except Exception:  # noqa: BLE001 - damaged: the opcode scan below decides
+            pass
+    safe = _safe_global_names()
+    unsafe |= {g for g in imported if g not in safe and not re.fullmatch(
+        r"torch(\.cuda)?\.\w+Storage", g)}
+    return sorted(unsafe)
+
+
 def _open(path: Path):
     """``path`` opened for reading, or an ArtifactError saying why it cannot be."""
     if not path.exists():
@@ -218,7 +225,7 @@ def _open(path: Path):
         # reports a truncated zip as EINVAL), not an unreadable one
         return open(path, "rb")
     except OSError as e:
-        raise ArtifactError(
+        raise UnreadableArtifact(
             f"could not read {path}: {e.strerror or e}; check its permissions"
         ) from e
 
@@ -232,9 +239,10 @@ def load_raw(path: Path) -> Any:
             warnings.simplefilter("ignore")
             return torch.load(f, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
-        imported = pickle_globals(path)
-        if imported:
-            shown = ", ".join(sorted(set(imported))[:5])
+        unsafe = unsafe_globals(path, pickle_globals(path) or [])
+        if unsafe:
+            shown = ", ".join(unsafe[:5]) + (f" and {len(unsafe) - 5} more"
+                                              if len(unsafe) > 5 else "")
             raise ArtifactError(
                 f"{path}: refused to load: it contains Python objects other than tensors "
                 f"({shown}); it may be malicious; nothing in it was run. Use only policy "

@@ -12,16 +12,16 @@ heightfield's sampling.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import BinaryIO
 
 import mujoco
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from plaid_cli.errors import PlaidError
+from plaid_cli.fileio import atomic_write
 
 #: drawing happens at this multiple of the output size, then is downsampled (anti-aliasing)
 SUPERSAMPLE = 2
@@ -324,7 +324,7 @@ def _check_frames(frames: Sequence[np.ndarray]) -> list[np.ndarray]:
     return arrays
 
 
-def _write_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
+def _write_gif(frames: list[np.ndarray], path: Path | BinaryIO, fps: float) -> None:
     """One shared adaptive palette for all frames: no palette flicker between frames, and
     no dithering, whose noise defeats GIF's compression and frame differencing."""
     images = [Image.fromarray(f, "RGB") for f in frames]
@@ -360,7 +360,8 @@ def _write_mp4(frames: list[np.ndarray], path: Path, fps: float) -> None:
     h, w = frames[0].shape[:2]
     pad = ((0, h % 2), (0, w % 2), (0, 0))
     with iio.get_writer(
-        path, format="FFMPEG", fps=fps, codec="libx264", quality=7, macro_block_size=2
+        path, format="FFMPEG", fps=fps, codec="libx264", quality=7, macro_block_size=2,
+        output_params=["-f", "mp4"],  # the container by name: the temporary file's is .tmp
     ) as writer:
         for f in frames:
             writer.append_data(np.pad(f, pad, mode="edge") if any(p[1] for p in pad) else f)
@@ -401,18 +402,13 @@ def save_animation(
     arrays = _check_frames(frames)[::stride]
     rate = fps / stride
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
+    def write(f) -> None:
         if suffix == ".gif":
-            _write_gif(arrays, tmp, rate)
-        else:
-            _write_mp4(arrays, tmp, rate)
-        # mkstemp makes the file owner-only; an animation is meant to be shared.
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+            _write_gif(arrays, f, rate)
+        else:  # ffmpeg writes by name: into the same (temporary) file
+            _write_mp4(arrays, Path(f.name), rate)
+
+    # a temporary file beside it, renamed into place; a full disk or a read-only folder is
+    # an EnvironmentFault naming the path, and any earlier file stays as it was
+    atomic_write(path, write)
     return path

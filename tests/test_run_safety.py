@@ -222,7 +222,7 @@ def test_finished_step_is_reused_across_curricula(plaid, tmp_path):
 def test_status_of_a_finished_and_a_changed_run(plaid, tmp_path):
     cur = tmp_path / "tiny.yaml"
     cur.write_text(explicit())
-    plaid("run", cur, "--runs", "runs", "--budget", "smoke", cwd=tmp_path)
+    plaid("run", cur, "--runs", "runs", "--budget", "256", cwd=tmp_path)
     run = tmp_path / "runs" / "tiny" / "0"
     st = json.loads(plaid("status", run, "--json", cwd=tmp_path).stdout)[0]
     assert st["holder"] is None
@@ -232,7 +232,8 @@ def test_status_of_a_finished_and_a_changed_run(plaid, tmp_path):
     assert "flat" in steps["flat"]["evaluation"]
     text = plaid("status", cur, "--runs", "runs", cwd=tmp_path).stdout
     assert "not running" in text and "done" in text
-    cur.write_text(explicit(budget=384))
+    # (the recorded --budget wins over the file's step budgets: change a setting instead)
+    cur.write_text(explicit(settings="{num_envs: 4, horizon: 64, minibatch: 64}"))
     st = json.loads(plaid("status", run, "--json", cwd=tmp_path).stdout)[0]
     states = {s["step"]: s["state"] for s in st["steps"]}
     assert states["flat"] == "pending (settings changed)"

@@ -14,6 +14,8 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 from pydantic_core import PydanticCustomError
 
+from ..limits import NAME_LENGTH_MAX, NAME_PATTERN, SAMPLES_MAX, SEED_MAX, STEP_ID_LENGTH_MAX
+
 TERRAIN_KINDS = ("flat", "incline", "steps", "slopes", "gaps", "mixed")
 """The terrain kinds of ``plaid_cli.sim.terrain`` (``TERRAINS``)."""
 
@@ -56,8 +58,12 @@ BUILTIN_BUDGETS: dict[str, dict[str, int]] = {
     "paper": {"learn": 20_000_000, "transfer": 5_000_000, "distill": 2_000_000},
 }
 
-_ID_RE = re.compile(r"^[A-Za-z0-9_.+-]+$")
-_TASK_RE = re.compile(r"^[A-Za-z0-9_.-]+$")  # no '+': it joins task names in step ids
+# Names become path components (run directories, artifact files), so each starts with a
+# letter or digit (not '.', '..', a hidden file or an option) and has a bounded length.
+_NAME_RE = re.compile(NAME_PATTERN)
+_ID_RE = re.compile(rf"[A-Za-z0-9][A-Za-z0-9_.+-]{{0,{STEP_ID_LENGTH_MAX - 1}}}")
+_TASK_RE = re.compile(  # no '+': it joins task names in step ids
+    rf"[A-Za-z0-9][A-Za-z0-9_.-]{{0,{NAME_LENGTH_MAX - 1}}}")
 
 
 def is_path_ref(ref: str) -> bool:
@@ -65,11 +71,20 @@ def is_path_ref(ref: str) -> bool:
     return ref.endswith(".pt")
 
 
-def _step_id(value: str) -> str:
-    if not _ID_RE.match(value):
+def _name(value: str) -> str:
+    if not _NAME_RE.fullmatch(value):
         raise PydanticCustomError(
-            "plaid_id", "a step id uses letters, digits and _ . + - only; got {v}", {"v": repr(value)}
-        )
+            "plaid_name", "a curriculum's name names its run directory, so it is a plain "
+            f"name: a letter or digit, then at most {NAME_LENGTH_MAX - 1} letters, digits, "
+            "'.', '_' or '-'; got {v}", {"v": repr(value)[:60]})
+    return value
+
+
+def _step_id(value: str) -> str:
+    if not _ID_RE.fullmatch(value):
+        raise PydanticCustomError(
+            "plaid_id", "a step id is a letter or digit, then letters, digits and _ . + - "
+            f"only, at most {STEP_ID_LENGTH_MAX} in all; got {{v}}", {"v": repr(value)[:60]})
     if is_path_ref(value):
         raise PydanticCustomError(
             "plaid_id", "a step id must not end in '.pt' (that reads as a policy file): {v}",
@@ -79,24 +94,26 @@ def _step_id(value: str) -> str:
 
 
 def _task_name(value: str) -> str:
-    if not _TASK_RE.match(value) or is_path_ref(value):
+    if not _TASK_RE.fullmatch(value) or is_path_ref(value):
         raise PydanticCustomError(
             "plaid_task",
-            "a task name uses letters, digits and _ . - only (and does not end in .pt); "
-            "got {v}",
-            {"v": repr(value)},
+            "a task name is a letter or digit, then letters, digits and _ . - only, at most "
+            f"{NAME_LENGTH_MAX} in all (and does not end in .pt); got {{v}}",
+            {"v": repr(value)[:60]},
         )
     return value
 
 
 def _budget(value: Any) -> Any:
     if isinstance(value, bool) or not (
-        (isinstance(value, int) and value >= 1) or (isinstance(value, str) and value)
+        (isinstance(value, int) and 1 <= value <= SAMPLES_MAX)
+        or (isinstance(value, str) and value)
     ):
         raise PydanticCustomError(
             "plaid_budget",
-            "expected a sample count (a positive integer) or a budget name (a preset such "
-            f"as smoke, quick, paper, or a kind: {', '.join(BUDGET_KINDS)}); got {{t}} {{v}}",
+            f"expected a sample count (an integer 1 .. {SAMPLES_MAX:,}) or a budget name (a "
+            f"preset such as smoke, quick, paper, or a kind: {', '.join(BUDGET_KINDS)}); "
+            "got {t} {v}",
             {"t": type(value).__name__, "v": repr(value)[:40]},
         )
     return value
@@ -112,6 +129,8 @@ def unique(values: list[Any]) -> list[Any]:
     return values
 
 
+Name = Annotated[str, AfterValidator(_name)]
+"""A curriculum's name (:data:`~plaid_cli.limits.NAME_PATTERN`)."""
 StepId = Annotated[str, AfterValidator(_step_id)]
 TaskName = Annotated[str, AfterValidator(_task_name)]
 TaskList = Annotated[list[TaskName], Field(min_length=1), AfterValidator(unique)]
@@ -127,8 +146,15 @@ InjectInit = Literal[INJECT_INITS]  # type: ignore[valid-type]
 StrategyName = Literal[STRATEGIES]  # type: ignore[valid-type]
 
 
+Seed = Annotated[int, Field(ge=0, le=SEED_MAX)]
+"""A random seed (:data:`~plaid_cli.limits.SEED_MAX`)."""
+Samples = Annotated[int, Field(ge=1, le=SAMPLES_MAX)]
+"""A sample count of a budget (:data:`~plaid_cli.limits.SAMPLES_MAX`)."""
+
+
 class Strict(BaseModel):
     """Unknown keys are errors and types are not coerced (YAML already gives typed values,
-    so ``"10"`` where a number belongs is a mistake to report)."""
+    so ``"10"`` where a number belongs is a mistake to report); numbers are finite (YAML
+    reads ``.inf`` and ``.nan`` as floats)."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)

@@ -18,7 +18,20 @@ Keys (``--set``):
 
 A step that gives its own value in the file keeps it under a ``defaults`` override (as it
 would if the file's defaults were edited); override it by name with ``STEP.KEY``.
-Every override is validated like the file: a bad key or value is one error naming the flag.
+
+``--budget`` is the exception: it wins everywhere, as a command line's budget does in RL
+Zoo (``-n``), so ``--budget smoke`` makes a smoke run even of a file whose steps give their
+own budgets. It sets ``defaults.budget`` and every training step's budget, as if the file
+said ``budget: X`` in its defaults and in each step (a preset gives each step its kind's
+count: learn, transfer or distill); only a step's own ``--set STEP.budget=`` wins over it.
+A step whose budget is a kind (``budget: transfer``: the default preset's transfer count)
+keeps it, since it already follows the default budget, now the command line's.
+``--set budget=X`` keeps the defaults' meaning. Without ``--budget`` nothing changes, so
+the fingerprints of runs started without it stay as they were.
+
+Every override is validated like the file: a bad key or value is one error naming the flag,
+and a setting is checked with the settings it joins (``--set horizon=`` against the
+file's ``num_envs``).
 """
 
 from __future__ import annotations
@@ -55,15 +68,22 @@ SettingFields = Mapping[str, Collection[str]]
 """``{"ppo": {...}, "ptd": {...}, "distill": {...}}``: the setting names of each learner."""
 
 
+EVERY_STEP = "*"
+"""Where :func:`apply_overrides` files ``--budget`` among the per-step overrides: it is
+every training step's (no step id is ``*``)."""
+
+
 @dataclass(frozen=True)
 class Override:
     """One override: ``text`` is how the user wrote it (for errors), ``step`` is None for
-    a curriculum-wide one; ``key`` is ``budget``, ``settings.lr``, ``lr``, ..."""
+    a curriculum-wide one; ``key`` is ``budget``, ``settings.lr``, ``lr``, ...;
+    ``everywhere``: ``--budget``, which is also every training step's budget."""
 
     text: str
     key: str
     value: Any
     step: str | None = None
+    everywhere: bool = False
 
 
 def parse_value(text: str) -> Any:
@@ -80,7 +100,8 @@ def parse_overrides(sets: list[str] | None = None, budget: str | None = None) ->
     out: list[Override] = []
     if budget is not None:
         b = budget.strip().replace("_", "")
-        out.append(Override(f"--budget {budget}", "budget", int(b) if b.isdigit() else budget))
+        out.append(Override(f"--budget {budget}", "budget", int(b) if b.isdigit() else budget,
+                            everywhere=True))
     for item in sets or []:
         text = f"--set {item}"
         if "=" not in item:
@@ -170,6 +191,7 @@ def apply_overrides(
 
     ``setting_fields`` lets a bare setting name find its learner; ``validate_settings``
     checks each setting value (both come from the runner, which may import torch).
+    ``--budget`` is also filed under :data:`EVERY_STEP`: every training step's budget.
     """
     if not overrides:
         return cur, {}
@@ -188,18 +210,42 @@ def apply_overrides(
             _set(single, path, o.value, o.text)
             _validate(single, _FlagSource(o.text))  # its own error, naming the flag
             _set(data, path, o.value, o.text)
+            if o.everywhere:
+                per_step.setdefault(EVERY_STEP, []).append(o)
             continue
-        learner = (data.get("defaults") or {}).get("learner", cur.defaults.learner)
+        defaults = data.get("defaults") or {}
+        learner = defaults.get("learner", cur.defaults.learner)
         name = o.key.split(".", 1)[1] if "." in o.key else o.key
         for which in _setting_targets(o, learner, setting_fields, _SETTING_KINDS):
-            if validate_settings is not None:
-                try:
-                    validate_settings(which, {name: o.value})
-                except ConfigError as exc:
-                    raise ConfigError(f"{o.text}: {exc}") from None
             key = "distill_settings" if which == "distill" else "settings"
+            if validate_settings is not None:
+                _check_setting(o, which, name, defaults.get(key), validate_settings)
             _set(data, ("defaults", key, name), o.value, o.text)
     return _validate(data, src), per_step
+
+
+def _check_setting(o: Override, which: str, name: str, joins: Any,
+                   validate_settings: Callable[[str, dict], Any]) -> None:
+    """``o``'s value checked as setting ``name`` of ``which`` together with the settings
+    it joins (``--set horizon=`` against the file's ``num_envs``), so that the flag is
+    refused exactly when writing it into the file would be; the error names the flag.
+    Settings that are wrong without it are the file's (compiling reports them where the
+    file gives them): then the value is checked alone."""
+    rest = {k: v for k, v in joins.items() if k != name} if isinstance(joins, dict) else {}
+    try:
+        validate_settings(which, {**rest, name: o.value})
+        return
+    except ConfigError as exc:
+        joined = exc
+    try:
+        validate_settings(which, rest)
+    except ConfigError:
+        try:
+            validate_settings(which, {name: o.value})
+        except ConfigError as exc:
+            raise ConfigError(f"{o.text}: {exc}") from None
+        return
+    raise ConfigError(f"{o.text}: {joined}") from None
 
 
 def override_steps(items: list[tuple[Step, Site]], cur: Curriculum,
@@ -208,10 +254,13 @@ def override_steps(items: list[tuple[Step, Site]], cur: Curriculum,
                    validate_settings: Callable[[str, dict], Any] | None
                    ) -> list[tuple[Step, Site]]:
     """The (explicit or expanded) steps with the per-step overrides of
-    :func:`apply_overrides` applied; an unknown step or budget is an error naming the flag."""
+    :func:`apply_overrides` applied; an unknown step or budget is an error naming the flag.
+    ``--budget`` (under :data:`EVERY_STEP`) goes to every training step that has neither
+    a ``--set STEP.budget`` of its own nor a kind for budget (which follows ``--budget``
+    through the defaults)."""
     ids = [s.id for s, _ in items]
     for sid, ovs in step_overrides.items():
-        if sid not in ids:
+        if sid not in ids and sid != EVERY_STEP:
             raise ConfigError(f"{ovs[0].text}: unknown step {sid!r}{did_you_mean(sid, ids)}; "
                               f"the steps are {', '.join(ids)}")
     presets = presets_of(cur)
@@ -220,20 +269,26 @@ def override_steps(items: list[tuple[Step, Site]], cur: Curriculum,
             if o.key == "budget" and isinstance(o.value, str) and o.value not in presets \
                     and o.value not in BUDGET_KINDS:
                 raise ConfigError(f"{o.text}: {unknown_budget(o.value, presets)}")
+    every = step_overrides.get(EVERY_STEP, [])
     out = []
     for step, site in items:
-        if step.id in step_overrides:
-            step = override_step(step, step_overrides[step.id], cur.defaults.learner,
-                                 setting_fields, validate_settings)
+        own = list(step_overrides.get(step.id, []))
+        if step.spec.trains and step.spec.budget not in BUDGET_KINDS \
+                and not any(o.key == "budget" for o in own):
+            own = [*every, *own]
+        if own:
+            step = override_step(step, own, cur.defaults, setting_fields, validate_settings)
         out.append((step, site))
     return out
 
 
-def override_step(step: Step, overrides: list[Override], learner: str,
+def override_step(step: Step, overrides: list[Override], defaults: Any,
                   setting_fields: SettingFields | None,
                   validate_settings: Callable[[str, dict], Any] | None) -> Step:
-    """``step`` (a schema Step) with its own overrides applied, validated like the file."""
+    """``step`` (a schema Step) with its own overrides applied, validated like the file;
+    ``defaults`` are the curriculum's (schema.Defaults, overrides applied)."""
     kind = step.kind
+    learner = defaults.learner
     if kind == "learn" and step.spec.learner is not None:
         learner = step.spec.learner
     dump = step.model_dump(by_alias=True, exclude_none=True)
@@ -257,10 +312,13 @@ def override_step(step: Step, overrides: list[Override], learner: str,
             raise ConfigError(f"{o.text}: unknown {which} setting {name!r}"
                               f"{did_you_mean(name, ks)}; {which} settings: {', '.join(ks)}")
         if validate_settings is not None:
-            try:
-                validate_settings(which, {name: o.value})
-            except ConfigError as exc:
-                raise ConfigError(f"{o.text}: {exc}") from None
+            # the settings the step trains with, merged as the spec's compile merges them
+            if kind == "distill":
+                base = defaults.distill_settings
+            else:
+                base = defaults.settings if learner == defaults.learner else {}
+            _check_setting(o, which, name, {**base, **spec.get("settings", {})},
+                           validate_settings)
         spec.setdefault("settings", {})[name] = o.value
     try:
         return Step.model_validate(dump)

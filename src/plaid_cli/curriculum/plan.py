@@ -10,7 +10,9 @@ A store remembers what ran (see :class:`Store`); :func:`plan` compares each step
 its record and gives one reason per step: ``missing`` (never run), ``settings changed``
 (its own params differ, parents the same), ``parent changed`` (a parent's fingerprint
 differs, or a parent runs again), ``incomplete`` (started, never finished: it resumes),
-``blocked`` (an input file is missing) or ``cached`` (skipped).
+``blocked`` (an input file is missing) or ``cached`` (skipped); and two that run without
+training (:data:`NO_TRAINING`): ``restored`` (a kept version has this fingerprint) and
+``recovered`` (its artifact was written but never recorded).
 """
 
 from __future__ import annotations
@@ -40,7 +42,10 @@ class Store(Protocol):
     def record(self, step_id: str) -> Mapping[str, Any] | None: ...
 
     # Optional (looked up with getattr): ``verify(step_id)`` -> None if a finished step's
-    # artifact is intact, else "artifact missing" / "artifact changed on disk"; and
+    # artifact is intact, else "artifact missing" / "artifact changed on disk";
+    # ``kept(step_id, fingerprint)`` -> an intact kept version's record or None and
+    # ``recoverable(step_id, kind, fingerprint)`` -> a written, unrecorded result or None
+    # (see NO_TRAINING); and
     # ``find_reuse(fingerprint)`` -> where a finished step with that fingerprint can be
     # reused from (e.g. "multitasker/0/learn-flat"), or None.
 
@@ -188,8 +193,11 @@ def plan(
         fps[step.id] = fp.value
         status, reason, detail = _judge(step, fp, store.record(step.id), by_id,
                                         getattr(store, "verify", None))
+        if status == "run" and not _parents_rerun(step, by_id):
+            status, reason, detail = _without_training(store, step, fp.value,
+                                                       (status, reason, detail))
         find_reuse = getattr(store, "find_reuse", None)
-        if status == "run" and find_reuse is not None:
+        if status == "run" and reason not in NO_TRAINING and find_reuse is not None:
             origin = find_reuse(fp.value)
             if origin:
                 status, reason, detail = "run", "reused", f"reused from {origin}"
@@ -197,6 +205,34 @@ def plan(
         by_id[step.id] = p
         out.append(p)
     return out
+
+
+NO_TRAINING = ("restored", "recovered")
+"""Reasons of a step that runs without training: the runner puts a kept version back
+(``restored``) or records a policy that was written but never recorded (``recovered``);
+either way the step's artifact is the one its fingerprint made."""
+
+
+def _parents_rerun(step: CompiledStep, done: Mapping[str, PlannedStep]) -> bool:
+    return any(done[p].status == "run" and done[p].reason not in NO_TRAINING
+               for p in step.parents)
+
+
+def _without_training(store: Store, step: CompiledStep, fp: str,
+                      judged: tuple[str, str, str]) -> tuple[str, str, str]:
+    """``restored`` or ``recovered`` where the store offers the step's result already
+    (optional store methods ``kept(step_id, fingerprint)`` and ``recoverable(step_id,
+    kind, fingerprint)``, looked up with getattr); else the judgement as it was."""
+    kept = getattr(store, "kept", None)
+    rec = kept(step.id, fp) if kept is not None else None
+    if rec is not None:
+        return ("run", "restored", f"its kept version of {rec.get('finished', '?')} has this "
+                "fingerprint; its files move back, nothing is retrained")
+    recoverable = getattr(store, "recoverable", None)
+    if recoverable is not None and recoverable(step.id, step.kind, fp) is not None:
+        return ("run", "recovered", "its policy was written but never recorded (a kill "
+                "before the index was saved); recorded from its manifest, not retrained")
+    return judged
 
 
 def _judge(step: CompiledStep, fp: Fingerprint, rec: Mapping[str, Any] | None,
@@ -218,7 +254,8 @@ def _judge(step: CompiledStep, fp: Fingerprint, rec: Mapping[str, Any] | None,
         if problem:
             return "run", problem, ("its artifact " + ("is gone" if problem == "artifact missing"
                                     else "no longer matches the recorded sha256"))
-        rerun = [p for p in step.parents if done[p].status == "run"]
+        rerun = [p for p in step.parents if done[p].status == "run"
+                 and done[p].reason not in NO_TRAINING]
         if rerun:
             # the parent's definition is unchanged but it will write a new artifact
             return "run", "parent changed", f"parent {rerun[0]!r} runs ({done[rerun[0]].reason})"

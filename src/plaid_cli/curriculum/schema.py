@@ -24,6 +24,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, Field, PrivateAttr, model_validator
 
+from ..limits import EVAL_EPISODES_MAX, EVAL_SECONDS_MAX, EVAL_SECONDS_MIN, STD_MAX
 from .fields import (
     BUDGET_KINDS,
     BUILTIN_BUDGETS,
@@ -34,8 +35,11 @@ from .fields import (
     TERRAIN_KINDS,
     Budget,
     Learner,
+    Name,
     Ref,
     Reward,
+    Samples,
+    Seed,
     StrategyName,
     Strict,
     TaskList,
@@ -57,8 +61,10 @@ class EvalSettings(Strict):
     """How evaluation episodes run (the paper's evaluation: at most 100 s of simulated time
     per episode, appendix, "Hyper Parameters and Training")."""
 
-    episodes: int = Field(10, ge=1, le=1024, description="episodes per policy and task")
-    seconds: float = Field(20.0, gt=0, le=100, description="simulated seconds per episode")
+    episodes: int = Field(10, ge=1, le=EVAL_EPISODES_MAX,
+                          description="episodes per policy and task")
+    seconds: float = Field(20.0, ge=EVAL_SECONDS_MIN, le=EVAL_SECONDS_MAX,
+                           description="simulated seconds per episode")
 
 
 class Defaults(Strict):
@@ -74,11 +80,11 @@ class Defaults(Strict):
     )
     reward: Reward = "paper"
     reset_std: float | None = Field(
-        None, gt=0, le=2, description="every transfer (a learn step `from` a policy) resets "
+        None, gt=0, le=STD_MAX, description="every transfer (a learn step `from` a policy) resets "
         "the exploration std to this value before training, unless the step gives its own "
         "`reset_std`; learn steps from scratch are not affected")
     budget: Budget = "quick"
-    seeds: Annotated[list[int], Field(min_length=1), AfterValidator(unique)] = [0]
+    seeds: Annotated[list[Seed], Field(min_length=1), AfterValidator(unique)] = [0]
     eval: EvalSettings = Field(default_factory=EvalSettings)
     tensorboard: Annotated[str, Field(min_length=1)] | None = Field(
         None,
@@ -93,9 +99,9 @@ class BudgetPreset(Strict):
     """Samples per step kind; a preset named like a built-in one overrides only what it
     gives, a new preset gives all three."""
 
-    learn: int | None = Field(None, ge=1, description="a learn step from scratch")
-    transfer: int | None = Field(None, ge=1, description="a learn step `from` a policy")
-    distill: int | None = Field(None, ge=1, description="a distill step")
+    learn: Samples | None = Field(None, description="a learn step from scratch")
+    transfer: Samples | None = Field(None, description="a learn step `from` a policy")
+    distill: Samples | None = Field(None, description="a distill step")
 
 
 class TaskDef(Strict):
@@ -110,7 +116,7 @@ class Curriculum(Strict):
     """A whole curriculum file (explicit ``steps`` or a ``strategy`` with an ``order``)."""
 
     version: Literal[1]
-    name: str = Field(min_length=1)
+    name: Name = Field(description="names the run directory <runs>/<name>/: a plain name")
     description: str | None = None
     defaults: Defaults = Field(default_factory=Defaults)
     budgets: dict[str, BudgetPreset] = Field(default_factory=dict)

@@ -31,6 +31,8 @@ from pydantic import AfterValidator, Field, model_validator
 from pydantic_core import PydanticCustomError
 
 from ..errors import ConfigError
+from ..limits import (EVAL_EPISODES_MAX, EVAL_SECONDS_MAX, EVAL_SECONDS_MIN, HIDDEN_WIDTH_MAX,
+                      STD_MAX)
 from .fields import (
     BUDGET_KINDS,
     FEATURE_GROUPS,
@@ -175,9 +177,9 @@ class NetworkOptions(Strict):
     action_prior: Literal["none", "reference"] | None = Field(
         None, description="reference (default): the network outputs a correction to the "
         "reference pose; none: it outputs the action itself (the paper's form)")
-    init_std: float | None = Field(None, gt=0, le=2,
+    init_std: float | None = Field(None, gt=0, le=STD_MAX,
                                    description="initial exploration std, normalised units")
-    hidden: Annotated[list[Annotated[int, Field(ge=1)]],
+    hidden: Annotated[list[Annotated[int, Field(ge=1, le=HIDDEN_WIDTH_MAX)]],
                       Field(min_length=2, max_length=2)] | None = Field(
         None, description="the two hidden layer sizes (default [512, 256])")
 
@@ -204,7 +206,7 @@ class LearnSpec(StepSpec):
         None, description="a fresh network's design (from scratch only: a transfer "
         "inherits its network)")
     reset_std: float | None = Field(
-        None, gt=0, le=2, description="a transfer's exploration std, reset to this value "
+        None, gt=0, le=STD_MAX, description="a transfer's exploration std, reset to this value "
         "(normalised units) before training (from a policy only)")
 
     @model_validator(mode="after")
@@ -376,8 +378,8 @@ class EvaluateSpec(StepSpec):
 
     policies: Annotated[list[Ref], Field(min_length=1), AfterValidator(unique)]
     tasks: TaskList | None = None
-    episodes: int | None = Field(None, ge=1, le=1024)
-    seconds: float | None = Field(None, gt=0, le=100)
+    episodes: int | None = Field(None, ge=1, le=EVAL_EPISODES_MAX)
+    seconds: float | None = Field(None, ge=EVAL_SECONDS_MIN, le=EVAL_SECONDS_MAX)
     reward: Reward | None = None
 
     def policy_refs(self) -> Refs:

@@ -26,9 +26,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from ..limits import STEP_ID_LENGTH_MAX
 from .fields import FEATURE_GROUPS
 from .schema import Curriculum
-from .source import Site
+from .source import Locator, Site
 from .specs import Step
 
 
@@ -137,5 +138,12 @@ def expand_strategy(cur: Curriculum) -> list[tuple[Step, Site]]:
     final = EXPANSIONS[cur.strategy](x)
     x.add({"id": "eval", "evaluate": {"policies": [final], "tasks": x.order},
            "description": "the final policy on every task"}, ("strategy",))
+    for step, loc in x.raw:
+        if len(step["id"]) > STEP_ID_LENGTH_MAX:
+            # ids join task names: each name is short enough, a long order's join may not be
+            raise Locator.of(cur).field(loc, f"this order makes the step id {step['id'][:40]!r}"
+                                        f"... of {len(step['id'])} characters; a step id is "
+                                        f"at most {STEP_ID_LENGTH_MAX} (it names files): "
+                                        "give the tasks shorter names")
     return [(Step.model_validate(step), Site(step["id"], loc, explicit=False))
             for step, loc in x.raw]

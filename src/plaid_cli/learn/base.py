@@ -10,25 +10,45 @@ optimiser, counters, random streams); it must load with ``torch.load(weights_onl
 from __future__ import annotations
 
 from contextlib import contextmanager
-from typing import Any
+from typing import Annotated, Any
 
 import torch
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, ValidationInfo
+from pydantic_core import PydanticCustomError
 
 from ..errors import ConfigError
+from ..limits import HORIZON_MAX, NUM_ENVS_MAX, ROLLOUT_SAMPLES_MAX, THREADS_MAX
 from ..policy.networks import ActorCritic
 from ..sim.vec import VecBiped
 from .rollout import EpisodeStats, Rollout
 
 
 class LearnerSettings(BaseModel):
-    """Common settings of the learners (typed, documented, validated)."""
+    """Common settings of the learners (typed, documented, validated). Every size and
+    count is bounded (:mod:`plaid_cli.limits`): a value that cannot be allocated is refused
+    here, before any training starts, and numbers are finite."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    num_envs: int = Field(32, ge=1, le=1024, description="parallel simulations")
+    num_envs: int = Field(32, ge=1, le=NUM_ENVS_MAX, description="parallel simulations")
     gamma: float = Field(0.95, gt=0, lt=1, description="discount (paper / original code)")
-    update_threads: int = Field(2, ge=1, le=64, description="torch threads for updates")
+    update_threads: int = Field(2, ge=1, le=THREADS_MAX, description="torch threads for updates")
+
+
+def _rollout_fits(horizon: int, info: ValidationInfo) -> int:
+    # a learner that collects `horizon` steps of every env holds them all at once
+    n = info.data.get("num_envs")
+    if n is not None and n * horizon > ROLLOUT_SAMPLES_MAX:
+        raise PydanticCustomError(
+            "rollout_too_large", "num_envs x horizon = {n} x {h} = {t} samples held at "
+            "once; at most {m}", {"n": n, "h": horizon, "t": f"{n * horizon:,}",
+                                  "m": f"{ROLLOUT_SAMPLES_MAX:,}"})
+    return horizon
+
+
+Horizon = Annotated[int, Field(ge=1, le=HORIZON_MAX), AfterValidator(_rollout_fits)]
+"""Env steps per env collected at once: at most HORIZON_MAX, and ``num_envs x horizon`` at
+most ROLLOUT_SAMPLES_MAX (:mod:`plaid_cli.limits`)."""
 
 
 def make_settings(cls: type[BaseModel], values: dict[str, Any] | None, where: str) -> Any:

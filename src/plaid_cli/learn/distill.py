@@ -31,10 +31,11 @@ import torch
 from pydantic import Field
 
 from ..errors import ConfigError
+from ..limits import BUFFER_SAMPLES_MAX, LEARNING_RATE_MAX, MINIBATCH_MAX, UPDATES_MAX
 from ..policy.networks import ActorCritic
 from ..sim.tasks import get_task
 from ..sim.vec import VecBiped
-from .base import Learner, LearnerSettings, torch_threads
+from .base import Horizon, Learner, LearnerSettings, torch_threads
 from .buffer import RingBuffer
 from .rollout import Step
 
@@ -42,12 +43,13 @@ from .rollout import Step
 class DistillSettings(LearnerSettings):
     """DAgger distillation settings."""
 
-    horizon: int = Field(32, ge=1, description="env steps per env per iteration")
-    updates_per_iter: int = Field(16, ge=1, description="gradient steps per iteration")
-    minibatch: int = Field(512, ge=8, description="samples per gradient step")
-    lr: float = Field(3e-4, gt=0, description="Adam learning rate")
+    horizon: Horizon = Field(32, description="env steps per env per iteration")
+    updates_per_iter: int = Field(16, ge=1, le=UPDATES_MAX,
+                                  description="gradient steps per iteration")
+    minibatch: int = Field(512, ge=8, le=MINIBATCH_MAX, description="samples per gradient step")
+    lr: float = Field(3e-4, gt=0, le=LEARNING_RATE_MAX, description="Adam learning rate")
     anneal_updates: int | None = Field(
-        None, ge=1,
+        None, ge=1, le=UPDATES_MAX,
         description="updates for beta 1 -> 0 (paper: 10,000); default: anneal_fraction of "
         "the updates the step's sample budget gives",
     )
@@ -58,7 +60,8 @@ class DistillSettings(LearnerSettings):
     noise: float = Field(1.0, ge=0, description="exploration std, x the acting policy's std, x beta")
     loss: Literal["mse", "kl"] = Field("mse", description="mse on the mean (paper) or kl")
     critic_coef: float = Field(0.5, ge=0, description="weight of the critic regression")
-    buffer_size: int = Field(100_000, ge=1000, description="aggregated samples kept")
+    buffer_size: int = Field(100_000, ge=1000, le=BUFFER_SAMPLES_MAX,
+                             description="aggregated samples kept")
     weighting: Literal["uniform", "prioritised"] = "uniform"
     min_share: float = Field(0.25, ge=0, le=1, description="prioritised: floor, x uniform share")
 

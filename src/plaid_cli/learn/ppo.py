@@ -16,26 +16,27 @@ import numpy as np
 import torch
 from pydantic import Field
 
+from ..limits import EPOCHS_MAX, LEARNING_RATE_MAX, MINIBATCH_MAX, STD_MAX
 from ..policy.networks import ActorCritic
 from ..sim.vec import VecBiped
-from .base import Learner, LearnerSettings, torch_threads
+from .base import Horizon, Learner, LearnerSettings, torch_threads
 from .rollout import Step
 
 
 class PPOSettings(LearnerSettings):
     """PPO hyperparameters; defaults tuned for the flat walker on a 2-core CPU."""
 
-    horizon: int = Field(64, ge=1, description="steps per env per update")
-    epochs: int = Field(5, ge=1, description="passes over each batch")
-    minibatch: int = Field(512, ge=8, description="samples per gradient step")
-    lr: float = Field(3e-4, gt=0, description="Adam learning rate")
+    horizon: Horizon = Field(64, description="steps per env per update")
+    epochs: int = Field(5, ge=1, le=EPOCHS_MAX, description="passes over each batch")
+    minibatch: int = Field(512, ge=8, le=MINIBATCH_MAX, description="samples per gradient step")
+    lr: float = Field(3e-4, gt=0, le=LEARNING_RATE_MAX, description="Adam learning rate")
     lam: float = Field(0.95, ge=0, le=1, description="GAE lambda")
     clip: float = Field(0.2, gt=0, description="policy ratio clip")
     vf_coef: float = Field(0.5, ge=0, description="value loss weight")
     ent_coef: float = Field(0.0, ge=0, description="entropy bonus weight")
     max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
     target_kl: float | None = Field(0.05, gt=0, description="stop the epochs above this KL")
-    min_std: float = Field(0.02, gt=0, description="floor of the exploration std")
+    min_std: float = Field(0.02, gt=0, le=STD_MAX, description="floor of the exploration std")
 
 
 def gae(

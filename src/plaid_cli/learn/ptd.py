@@ -45,8 +45,11 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-from pydantic import Field
+from pydantic import Field, ValidationInfo, field_validator
+from pydantic_core import PydanticCustomError
 
+from ..limits import (BUFFER_SAMPLES_MAX, LEARNING_RATE_MAX, MINIBATCH_MAX, ROLLOUT_SAMPLES_MAX,
+                      SAMPLES_MAX, STD_MAX, UPDATES_MAX)
 from ..policy.networks import ActorCritic
 from ..sim.vec import StepResult, VecBiped
 from .base import Learner, LearnerSettings, torch_threads
@@ -58,18 +61,24 @@ class PTDSettings(LearnerSettings):
     """PTD hyperparameters; defaults are the paper's original code's unless said."""
 
     steps_per_iterate: int = Field(
-        32, ge=1, description="env steps (of all envs) collected before a block of updates"
+        32, ge=1, le=ROLLOUT_SAMPLES_MAX,
+        description="env steps (of all envs) collected before a block of updates"
     )
-    buffer_size: int = Field(20_000, ge=1, description="replay capacity, samples (code)")
-    batch_size: int = Field(256, ge=1, description="samples per minibatch update (code: 32)")
-    samples_per_update: int = Field(16, ge=1, description="new samples per update (code: 8)")
+    buffer_size: int = Field(20_000, ge=1, le=BUFFER_SAMPLES_MAX,
+                             description="replay capacity, samples (code)")
+    batch_size: int = Field(256, ge=1, le=MINIBATCH_MAX,
+                            description="samples per minibatch update (code: 32)")
+    samples_per_update: int = Field(16, ge=1, le=ROLLOUT_SAMPLES_MAX,
+                                    description="new samples per update (code: 8)")
     learning_starts: int = Field(
         1_000, ge=0, description="samples in the buffer before updates begin (not in paper)"
     )
     target_update: int = Field(
-        50, ge=1, description="updates between target copies (code: 500)")
-    actor_lr: float = Field(3e-4, gt=0, description="actor learning rate (code: 1e-4)")
-    critic_lr: float = Field(1e-3, gt=0, description="critic learning rate (code)")
+        50, ge=1, le=UPDATES_MAX, description="updates between target copies (code: 500)")
+    actor_lr: float = Field(3e-4, gt=0, le=LEARNING_RATE_MAX,
+                            description="actor learning rate (code: 1e-4)")
+    critic_lr: float = Field(1e-3, gt=0, le=LEARNING_RATE_MAX,
+                             description="critic learning rate (code)")
     weight_decay: float = Field(1e-5, ge=0, description="L2 weight decay (code)")
     optimizer: Literal["sgd", "adam"] = Field(
         "adam", description="adam (original code) or sgd with momentum (paper)"
@@ -86,16 +95,29 @@ class PTDSettings(LearnerSettings):
     epsilon_start: float = Field(0.2, ge=0, le=1, description="initial exploration rate")
     epsilon_end: float = Field(0.1, ge=0, le=1, description="final exploration rate")
     epsilon_anneal_samples: int = Field(
-        100_000, ge=1, description="samples (env transitions) over which ε anneals"
+        100_000, ge=1, le=SAMPLES_MAX, description="samples (env transitions) over which ε anneals"
     )
     noise_std: float | None = Field(
-        0.3, gt=0,
+        0.3, gt=0, le=STD_MAX,
         description="exploration std, normalised action units (0.3 = 0.15 x range, code; "
         "0.2 = 0.1 x range, paper); None = the policy's std",
     )
     noise_truncation: float | None = Field(
         3.0, gt=0, description="truncate exploration noise at this many σ; None = off"
     )
+
+    @field_validator("batch_size", "learning_starts")
+    @classmethod
+    def _fits_the_buffer(cls, value: int, info: ValidationInfo) -> int:
+        # updates wait for max(learning_starts, batch_size) samples in the buffer, which
+        # never holds more than buffer_size: past it, PTD would never update
+        size = info.data.get("buffer_size")
+        if size is not None and value > size:
+            raise PydanticCustomError(
+                "beyond_buffer", "{f} = {v} is more than buffer_size = {b}, which the buffer "
+                "never holds, so no update would ever run",
+                {"f": info.field_name, "v": value, "b": size})
+        return value
 
     @property
     def scale(self) -> float:

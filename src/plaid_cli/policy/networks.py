@@ -24,7 +24,7 @@ from hours to minutes on a CPU, and is recorded in every artifact's network spec
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
@@ -32,22 +32,27 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 from torch.nn import functional as F
 
+from ..limits import HIDDEN_WIDTH_MAX, STD_MAX
 from ..sim import actions as sim_actions, biped, observations as obs_mod
 
 ACT_DIM = len(biped.JOINTS)
+Width = Annotated[int, Field(ge=1, le=HIDDEN_WIDTH_MAX)]
+"""Units of a layer (bounded: two hidden layers of 10^8 units would be a 20 GB network)."""
 
 
 class NetworkSpec(BaseModel):
-    """The design of an actor-critic; stored in every policy artifact."""
+    """The design of an actor-critic; stored in every policy artifact. Its sizes are
+    bounded (:mod:`plaid_cli.limits`), so a design that cannot be allocated is refused
+    before a network is built."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     features: tuple[str, ...] = Field(("character",), description="observation groups read")
-    hidden: tuple[int, int] = Field((512, 256), description="hidden layer sizes (paper)")
-    terrain_filters: int = Field(8, ge=1, description="conv1d filters of the terrain branch")
+    hidden: tuple[Width, Width] = Field((512, 256), description="hidden layer sizes (paper)")
+    terrain_filters: Width = Field(8, description="conv1d filters of the terrain branch")
     terrain_kernel: int = Field(3, ge=1, le=obs_mod.N_TERRAIN, description="conv1d width")
-    terrain_dense: int = Field(32, ge=1, description="dense units of the terrain branch")
-    init_std: float = Field(0.2, gt=0, le=2, description="initial std, normalised units")
+    terrain_dense: Width = Field(32, description="dense units of the terrain branch")
+    init_std: float = Field(0.2, gt=0, le=STD_MAX, description="initial std, normalised units")
     action_prior: Literal["none", "reference"] = "reference"
 
     @property
@@ -123,14 +128,16 @@ class Trunk(nn.Module):
         """``layer(cat([x, z]))`` as the blind layer on ``x`` plus the branch's own term.
 
         The columns that read ``x`` are applied as a linear map of their own (a contiguous
-        copy, the very shape and layout of the blind network's weight), so with the
-        branch's columns at zero (input injection) the result is bit-identical to the
-        blind network's on any backend, batch size and thread count: the added term is
-        exactly 0.
+        copy, the very shape and layout of the blind network's weight) to a contiguous
+        ``x`` (the character columns of the inputs are a strided view, and a strided
+        input can take another GEMM path: at batch size 3 its sums differed in the last
+        bit on one CPU), so with the branch's columns at zero (input injection) the result
+        is bit-identical to the blind network's on any backend, batch size and thread
+        count: the added term is exactly 0.
         """
         n = x.shape[-1]
         w = layer.weight
-        return F.linear(x, w[:, :n].contiguous(), layer.bias) + F.linear(z, w[:, n:])
+        return F.linear(x.contiguous(), w[:, :n].contiguous(), layer.bias) + F.linear(z, w[:, n:])
 
     def forward(self, c: torch.Tensor, t: torch.Tensor | None) -> torch.Tensor:
         if self.sighted:

@@ -69,7 +69,8 @@ def test_eval_scores_the_same_episodes_under_both_reward_presets(plaid, tmp_path
     assert r["avg_reward_paper"] == r["avg_reward"] and r["reward"] == "paper"
     assert 0 < r["avg_reward_terrainrl"] <= 1 and r["avg_reward_terrainrl"] != r["avg_reward"]
     only = json.loads((plaid("eval", "models/flat.pt", "--tasks", "flat", "--episodes", "2",
-                             "--seconds", "1", "--reward", "terrainrl", "--json", str(out))
+                             "--seconds", "1", "--reward", "terrainrl", "--json", str(out),
+                             "--force")
                        and out).read_text())[0]
     assert only["avg_reward"] == r["avg_reward_terrainrl"]  # the same episodes, rescored
     bad = plaid("eval", "models/flat.pt", "--reward", "bogus", check=False)

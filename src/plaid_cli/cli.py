@@ -17,6 +17,7 @@ from rich.console import Console
 from rich.table import Table
 
 from . import __version__
+from . import limits as L
 from .curriculum.fields import INJECT_INITS, LEARNERS, REWARDS
 from .errors import PlaidError
 
@@ -135,9 +136,12 @@ def env_list(
 
 
 ResumeOpt = Annotated[bool, typer.Option(help="Continue an interrupted run from its checkpoint.")]
-ForceOpt = Annotated[bool, typer.Option(help="Discard an interrupted run's checkpoint.")]
+OverwriteOpt = Annotated[bool, typer.Option(
+    "--force", help="Replace an existing output file (refused without it).")]
+ForceOpt = Annotated[bool, typer.Option(
+    help="Discard an interrupted run's checkpoint, or replace an existing output file.")]
 EvalEpisodesOpt = Annotated[int, typer.Option(
-    help="Evaluation episodes per task at the end (0: none).", min=0)]
+    help="Evaluation episodes per task at the end (0: none).", min=0, max=L.EVAL_EPISODES_MAX)]
 TensorBoardOpt = Annotated[Optional[Path], typer.Option(
     "--tensorboard", metavar="DIR",
     help="Also write TensorBoard events (the metrics' names) to DIR/<run>; needs "
@@ -146,11 +150,12 @@ TensorBoardOpt = Annotated[Optional[Path], typer.Option(
 
 def _run_training(cfg, resume: bool, force: bool, title: str) -> None:
     """Train with a progress display, then print what was written and its evaluation."""
-    from .learn.train import train as run_train
+    from .learn.train import planned_samples, train as run_train
     from .ui import TrainProgress
 
-    with TrainProgress(err, cfg.samples, title=title) as progress:
-        manifest = run_train(cfg, resume=resume, force=force, on_update=progress.update)
+    with TrainProgress(err, planned_samples(cfg), title=title) as progress:
+        manifest = run_train(cfg, resume=resume, force=force, on_update=progress.update,
+                             on_notice=progress.notice)
     out.print(f"wrote {cfg.out}  (sha256 {manifest['sha256'][:12]}, {manifest['samples']:,} "
               f"samples, {manifest['wall_time_s']:.0f} s)")
     for t, r in manifest.get("evaluation", {}).items():
@@ -175,14 +180,16 @@ def train(
     init: Annotated[
         Optional[Path], typer.Option("--from", help="Fine-tune this policy (transfer).")
     ] = None,
-    samples: Annotated[int, typer.Option(help="Environment samples to train for.", min=1)] = 2_000_000,
-    seed: Annotated[int, typer.Option(help="Random seed (terrains, init, exploration).")] = 0,
+    samples: Annotated[int, typer.Option(help="Environment samples to train for.", min=1,
+                                         max=L.SAMPLES_MAX)] = 2_000_000,
+    seed: Annotated[int, typer.Option(help="Random seed (terrains, init, exploration).",
+                                      min=0, max=L.SEED_MAX)] = 0,
     features: Annotated[
         Optional[str], typer.Option(help="Feature groups of a new policy, e.g. character,terrain.")
     ] = None,
     reset_std: Annotated[Optional[float], typer.Option(
         help="With --from: start from this exploration std (a fresh network's is 0.2); "
-             "the curriculum's learn.reset_std.", min=1e-4, max=10.0)] = None,
+             "the curriculum's learn.reset_std.", min=1e-4, max=L.STD_MAX)] = None,
     reward: Annotated[RewardPreset, typer.Option(help="Reward preset.")] = RewardPreset.paper,
     set_: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Learner setting key=value (repeatable), e.g. --set lr=1e-4.")] = None,
@@ -216,31 +223,42 @@ def eval_(
         list[Path], typer.Argument(help="Policy files (.pt) or run steps (curriculum:step).")
     ],
     tasks: Annotated[str, typer.Option(help="Comma-separated tasks.")] = "flat",
-    episodes: Annotated[int, typer.Option(help="Episodes per task.", min=1, max=256)] = 10,
-    seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=0.1, max=100)] = 20.0,
-    seed: Annotated[Optional[int], typer.Option(help="Evaluation terrain seed.")] = None,
+    episodes: Annotated[int, typer.Option(help="Episodes per task.", min=1,
+                                          max=L.EVAL_EPISODES_MAX)] = 10,
+    seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=L.EVAL_SECONDS_MIN,
+                                           max=L.EVAL_SECONDS_MAX)] = 20.0,
+    seed: Annotated[Optional[int], typer.Option(help="Evaluation terrain seed.", min=0,
+                                                max=L.SEED_MAX)] = None,
     reward: Annotated[str, typer.Option(
         metavar="<" + "|".join(p.value for p in RewardPreset) + ">[,...]",
         help="Reward preset(s) to score with, comma-separated: "
              + ", ".join(p.value for p in RewardPreset)
              + " (paper,terrainrl prints both side by side).")] = "paper",
-    json_out: Annotated[Optional[Path], typer.Option("--json", help="Also write JSON here.")] = None,
+    json_out: Annotated[Optional[Path], typer.Option(
+        "--json", help="Also write JSON here (an existing file only with --force).")] = None,
     runs_dir: RunsOpt = RUNS_DIR,
+    force: OverwriteOpt = False,
 ) -> None:
     """Evaluate policies: average reward per step, distance, speed, falls, time survived."""
-    import json
-
+    from . import fileio
     from .evaluate import EVAL_SEED, evaluate
+    from .outputs import check_output
     from .policy import artifact
     from .sim.rewards import make_reward_config
 
     presets = _reward_presets(reward)
+    task_list = _csv(tasks)
+    if not task_list:
+        raise PlaidError(f"--tasks {tasks!r} names no task; give one or more, comma-separated "
+                         "(plaid env list shows them)")
+    if json_out is not None:
+        check_output(json_out, policies, force, flag="--json")
     configs = {name: make_reward_config(name) for name in presets}
     results = []
     for path in policies:
         path = _resolve_policy(path, runs_dir)
         policy, manifest = artifact.load_policy(path)
-        for t in _csv(tasks):
+        for t in task_list:
             first = None
             for name, cfg in configs.items():
                 r = evaluate(policy, t, episodes=episodes, seconds=seconds,
@@ -253,6 +271,13 @@ def eval_(
                     first[f"avg_reward_alive_{name}"] = r["avg_reward_alive"]
             first[f"avg_reward_{presets[0]}"] = first["avg_reward"]
             results.append(first)
+    out.print(_eval_table(results, presets, episodes, seconds))
+    if json_out is not None:
+        fileio.write_json(json_out, results)
+        out.print(f"wrote {json_out}")
+
+
+def _eval_table(results: list[dict], presets: list[str], episodes: int, seconds: float):
     table = Table(title=f"evaluation: {episodes} episodes x {seconds:g} s")
     rewards = [f"avg reward ({n})" for n in presets] if len(presets) > 1 else ["avg reward"]
     for col in ("policy", "task", *rewards, "alive reward", "distance m", "speed m/s",
@@ -264,11 +289,7 @@ def eval_(
             f"{r['avg_reward_alive']:.3f}", f"{r['distance']:.1f}", f"{r['speed']:.2f}",
             f"{r['falls']}/{r['episodes']}", f"{r['time_survived']:.1f}", f"{r['joint_error']:.3f}",
         )
-    out.print(table)
-    if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        json_out.write_text(json.dumps(results, indent=2))
-        out.print(f"wrote {json_out}")
+    return table
 
 
 def _reward_presets(value: str) -> list[str]:
@@ -294,13 +315,17 @@ def render(
     output: Annotated[Path, typer.Option("--output", "-o", help="Output .gif (or .mp4).")] = Path(
         "out.gif"
     ),
-    seconds: Annotated[float, typer.Option(help="Seconds of simulated time.", min=0.1, max=100)] = 4.0,
-    seed: Annotated[int, typer.Option(help="Terrain seed.")] = 0,
+    seconds: Annotated[float, typer.Option(help="Seconds of simulated time.",
+                                           min=L.EVAL_SECONDS_MIN, max=L.EVAL_SECONDS_MAX)] = 4.0,
+    seed: Annotated[int, typer.Option(help="Terrain seed.", min=0, max=L.SEED_MAX)] = 0,
     runs_dir: RunsOpt = RUNS_DIR,
+    force: OverwriteOpt = False,
 ) -> None:
     """Render a policy (or the reference motion) walking on a generated terrain."""
+    from .outputs import check_output
     from .sim.playback import render_reference
 
+    check_output(output, [policy] if policy is not None else [], force)
     if policy is None:
         path = render_reference(output, task=task, seconds=seconds, seed=seed)
     else:
@@ -320,14 +345,20 @@ def inject(
     init: Annotated[InjectInit, typer.Option(
         help="zero: function kept exactly (paper); small: 0.01 x random (code).")
     ] = InjectInit.zero,
-    seed: Annotated[int, typer.Option(help="Seed of the new branch's random init.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the new branch's random init.", min=0,
+                                      max=L.SEED_MAX)] = 0,
+    force: OverwriteOpt = False,
 ) -> None:
     """Input injection: a policy that also reads new features and computes the same function."""
+    from . import fileio
     from .cli_args import command_line
+    from .outputs import check_output
     from .runner.steps import inject_file
 
-    m, manifest = inject_file(policy, output, _csv(features), init=init.value, seed=seed,
-                              command=command_line())
+    check_output(output, [policy], force)
+    with fileio.output_lock(output, command_line()):
+        m, manifest = inject_file(policy, output, _csv(features), init=init.value, seed=seed,
+                                  command=command_line())
     out.print(f"wrote {output}  (reads {', '.join(m['network']['features'])}; parent "
               f"{manifest['sha256'][:12]}, sha256 {m['sha256'][:12]})")
 
@@ -361,8 +392,9 @@ def distill(
     init: Annotated[
         Optional[Path], typer.Option(help="Student's initial policy (default: newest expert).")
     ] = None,
-    samples: Annotated[int, typer.Option(help="Environment samples.", min=1)] = 300_000,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    samples: Annotated[int, typer.Option(help="Environment samples.", min=1,
+                                         max=L.SAMPLES_MAX)] = 300_000,
+    seed: Annotated[int, typer.Option(help="Random seed.", min=0, max=L.SEED_MAX)] = 0,
     set_: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Distillation setting key=value (repeatable), e.g. --set loss=kl.")] = None,
     resume: ResumeOpt = False,
@@ -401,7 +433,8 @@ def _resolve_policy(ref: Path, runs: Path) -> Path:
 def _budget_help() -> str:
     from .curriculum.schema import BUILTIN_BUDGETS
 
-    return ("Budget for this run instead of the file's defaults.budget: a preset ("
+    return ("Budget of every step of this run, over the file's defaults.budget and the "
+            "steps' own budgets (only --set STEP.budget=N wins over it): a preset ("
             + ", ".join(BUILTIN_BUDGETS) + " or one of the file's budgets:) or a sample "
             "count; fingerprinted as if the file said it.")
 
@@ -434,6 +467,11 @@ def validate(
     from .runner.execute import prepare
 
     cur, runs = prepare(curriculum, runs_dir, None, Path("."), reuse=False)
+    for r in runs:  # a missing input file (learn.from: a.pt) is the file's problem too
+        for p in r.planned:
+            if p.status == "blocked":
+                raise PlaidError(f"{p.step.where}: step {p.step.id!r} cannot run: "
+                                 f"{p.detail or p.reason}")
     n = len(runs[0].planned) if runs else 0
     out.print(f"{curriculum}: valid — curriculum {cur.name!r}, {n} steps, "
               f"seeds {[r.seed for r in runs]}")
@@ -445,7 +483,8 @@ def plan(
     fmt: Annotated[PlanFormat, typer.Option(
         "--format", help="A table, or the step graph as Mermaid or Graphviz dot.")
     ] = PlanFormat.text,
-    seed: Annotated[Optional[list[int]], typer.Option(help="Only these seeds.")] = None,
+    seed: Annotated[Optional[list[int]], typer.Option(help="Only these seeds.", min=0,
+                                                      max=L.SEED_MAX)] = None,
     runs_dir: RunsOpt = RUNS_DIR,
     budget: BudgetOpt = None,
     set_: SetOpt = None,
@@ -473,7 +512,9 @@ def plan(
             samples = p.step.params.get("samples")
             table.add_row(p.step.id, p.step.kind, inputs,
                           f"{samples:,}" if samples else "-",
-                          "[cyan]reuse[/]" if p.reason == "reused" else (
+                          "[cyan]reuse[/]" if p.reason == "reused" else
+                          "[cyan]restore[/]" if p.reason == "restored" else
+                          "[cyan]recover[/]" if p.reason == "recovered" else (
                               "[green]run[/]" if p.runs else ("[red]blocked[/]"
                                                             if p.status == "blocked" else "skip")),
                           p.detail if p.reason == "reused" else
@@ -524,7 +565,8 @@ def _ray_options(executor: Executor, jobs: int, address: Optional[str],
 @app.command()
 def run(
     curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
-    seed: Annotated[Optional[list[int]], typer.Option(help="Run these seeds (default: the file's).")] = None,
+    seed: Annotated[Optional[list[int]], typer.Option(
+        help="Run these seeds (default: the file's).", min=0, max=L.SEED_MAX)] = None,
     jobs: Annotated[int, typer.Option(help="Independent steps run at once (processes).", min=1)] = 1,
     runs_dir: RunsOpt = RUNS_DIR,
     checkpoint_every: Annotated[float, typer.Option(help="Seconds between checkpoints.", min=0.5)] = 60.0,
@@ -552,6 +594,10 @@ def run(
     from .ui import RunProgress
 
     t0 = _time.monotonic()
+    if report_dir is not None:  # before hours of training: a page plaid did not write stays
+        from .outputs import check_report
+
+        check_report(report_dir, "report.md", flag="--report")
     overrides = _overrides(budget, set_)
     ray_options = _ray_options(executor, jobs, address, step_cpus, work_dir)
     if tensorboard is None:
@@ -603,6 +649,46 @@ def status(
                           f"{s['wall_time_s']:.0f}" if isinstance(s["wall_time_s"], (int, float))
                           else "-", s["evaluation"] or "-")
         out.print(table)
+        if r.get("versions"):
+            kept = Table(title=f"kept versions in {r['dir']} (finished results of other "
+                         "settings; running those settings again restores them; "
+                         "plaid prune removes them)")
+            for col in ("step", "fingerprint", "state", "finished", "samples",
+                        "evaluation (avg reward)"):
+                kept.add_column(col, justify="right" if col == "samples" else "left")
+            for v in r["versions"]:
+                kept.add_row(v["step"], v["fingerprint"][:16], v["state"], v["finished"] or "-",
+                             f"{v['samples']:,}" if isinstance(v["samples"], int) else "-",
+                             v["evaluation"] or "-")
+            out.print(kept)
+
+
+@app.command()
+def prune(
+    run_dirs: Annotated[list[Path], typer.Argument(
+        help="Run directories (<runs>/<curriculum>/<seed>) whose kept versions to remove.")],
+    step: Annotated[Optional[list[str]], typer.Option(
+        "--step", help="Only this step's kept versions (repeatable).")] = None,
+    dry_run: Annotated[bool, typer.Option(
+        "--dry-run", help="Say what would be removed; remove nothing.")] = False,
+) -> None:
+    """Remove the kept versions of steps (finished results of other settings); the current
+    version of every step is never removed."""
+    from .cli_args import command_line
+    from .runner.store import RunStore
+
+    for d in run_dirs:
+        if not (d / "index.json").is_file():
+            raise PlaidError(f"{d} is not a run directory (no index.json); give "
+                             "<runs>/<curriculum>/<seed>, e.g. models/plaid/0")
+        store = RunStore(d, lock_command=command_line())  # not while a run writes there
+        try:
+            gone = store.prune(step, dry_run=dry_run)
+        finally:
+            store.unlock()
+        verb = "would remove" if dry_run else "removed"
+        out.print(f"{d}: {verb} {len(gone)} kept version{'s' * (len(gone) != 1)}"
+                  + "".join(f"\n  {g}" for g in gone))
 
 
 @app.command()
@@ -614,9 +700,16 @@ def report(
     mixed: Annotated[bool, typer.Option(
         help="Evaluate each final policy on mixed terrain (zero-shot) where no stored "
              "evaluation of it exists; stored beside the run as mixed_zero_shot.json.")] = False,
-    mixed_episodes: Annotated[int, typer.Option(min=1, help="Mixed-terrain episodes.")] = 10,
-    mixed_seconds: Annotated[float, typer.Option(min=1, help="Seconds per mixed episode.")] = 60.0,
-    name: Annotated[str, typer.Option(help="File name of the Markdown page.")] = "report.md",
+    mixed_episodes: Annotated[int, typer.Option(min=1, max=L.EVAL_EPISODES_MAX,
+                                                help="Mixed-terrain episodes.")] = 10,
+    mixed_seconds: Annotated[float, typer.Option(min=1, max=L.EVAL_SECONDS_MAX,
+                                                 help="Seconds per mixed episode.")] = 60.0,
+    name: Annotated[str, typer.Option(
+        help="File name of the Markdown page (a plain name, inside the report folder).")
+    ] = "report.md",
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace a page of that name that plaid report did not write.")
+    ] = False,
 ) -> None:
     """Markdown + PNG comparison of finished runs: learning curves; Tables 1-2 with the
     paper's numbers; falls; PLAID against each baseline (95 % Welch interval); cost;
@@ -624,7 +717,7 @@ def report(
     from .report import make_report
 
     md = make_report(run_dirs, output, gif=gif, mixed=mixed, mixed_episodes=mixed_episodes,
-                     mixed_seconds=mixed_seconds, name=name)
+                     mixed_seconds=mixed_seconds, name=name, force=force)
     out.print(f"wrote {md}")
 
 

@@ -248,9 +248,9 @@ def evaluate_mixed(s: RunSummary, episodes: int = 10, seconds: float = 60.0) -> 
             "crossed": int(len(fell) - sum(fell)), "distance": round(r["distance"], 3),
             "time_survived": round(r["time_survived"], 3),
             "per_episode_distance": r["per_episode"]["distance"], "fell": fell}
-    tmp = s.dir / (MIXED_FILE + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    tmp.replace(s.dir / MIXED_FILE)
+    from . import fileio
+
+    fileio.write_text(s.dir / MIXED_FILE, json.dumps(data, indent=2) + "\n")
     s.mixed = data
     return data
 
@@ -714,13 +714,17 @@ def plot_curves(by: dict[str, list[RunSummary]], path: Path) -> None:
 
 def make_report(run_dirs: list[Path], out: Path, gif: bool = True, mixed: bool = False,
                 mixed_episodes: int = 10, mixed_seconds: float = 60.0,
-                name: str = "report.md") -> Path:
+                name: str = "report.md", force: bool = False) -> Path:
     """Write ``out/<name>`` with the curves, the tables and (``gif``) the mixed GIFs.
 
     mixed: evaluate the final policies on the mixed terrain where no stored evaluation of
     that policy exists yet (stored beside each run record); without it, only stored ones
     are shown.
     """
+    from . import fileio
+    from .outputs import REPORT_MARK, check_report
+
+    md = check_report(out, name, force)  # before any work: a page plaid did not write stays
     runs = [load_run(Path(d)) for d in run_dirs]
     if mixed:
         for r in runs:
@@ -729,7 +733,7 @@ def make_report(run_dirs: list[Path], out: Path, gif: bool = True, mixed: bool =
     by = _methods(runs)
     out.mkdir(parents=True, exist_ok=True)
     plot_curves(by, out / "learning_curves.png")
-    lines = ["# plaid report", "",
+    lines = [REPORT_MARK, "# plaid report", "",
              "Made by `plaid report` from the run records below; the tables are computed "
              "from their `index.json` and evaluation files.", "",
              "## Learning curves", "",
@@ -741,8 +745,7 @@ def make_report(run_dirs: list[Path], out: Path, gif: bool = True, mixed: bool =
              tables(runs)]
     if gif:
         lines += _gifs(by, out)
-    md = out / name
-    md.write_text("\n".join(lines) + "\n")
+    fileio.write_text(md, "\n".join(lines) + "\n")
     return md
 
 

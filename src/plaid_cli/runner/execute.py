@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..curriculum import compile_curriculum, load_curriculum, plan
-from ..curriculum.plan import PlannedStep, select
+from ..curriculum.plan import NO_TRAINING, PlannedStep, select
 from ..errors import PlaidError
 from .steps import StepJob, run_step
 from .store import RunStore, find_finished
@@ -59,19 +59,40 @@ class _Reuse:
 
     def __init__(self, root: Path, own: Path):
         self.root, self.own = root, own
-        self.found: dict[str, tuple[RunStore, str]] = {}
+        self.found: dict[str, tuple[RunStore, str, dict]] = {}
 
     def __call__(self, fingerprint: str) -> str | None:
         hit = find_finished(self.root, fingerprint, exclude=self.own)
         if hit is None:
             return None
         self.found[fingerprint] = hit
-        store, sid = hit
+        store, sid, _ = hit
         try:
             rel = store.dir.resolve().relative_to(self.root.resolve())
         except ValueError:
             rel = store.dir
         return f"{rel.as_posix()}/{sid}"
+
+
+def _check_owner(store: RunStore, path: Path, name: str) -> None:
+    """A run directory belongs to the curriculum file that made it (its index's ``file``).
+    Another file with the same ``name:`` is refused while that file exists: running it
+    would replace the first one's steps. (A file that moved or was renamed takes its run
+    directory along: the recorded file is gone.)"""
+    recorded = store.meta.get("file")
+    if not isinstance(recorded, str) or not recorded:
+        return
+    first = Path(recorded)
+    try:
+        if not first.is_file() or first.samefile(path):
+            return
+    except OSError:
+        return
+    raise PlaidError(
+        f"{path}: its curriculum name {name!r} is also the name of {recorded}, whose run "
+        f"directory is {store.dir}. Two curriculum files cannot share a run directory "
+        "(running one would replace the other's steps): give this file another `name:`, "
+        "or run it under another --runs.")
 
 
 def prepare(path: Path, out_root: Path, seeds: list[int] | None, root: Path,
@@ -98,6 +119,7 @@ def prepare(path: Path, out_root: Path, seeds: list[int] | None, root: Path,
             d = out_root / cur.name / str(seed)
             store = RunStore(d, lock_command=lock_command)
             stores.append(store)
+            _check_owner(store, path, cur.name)
             store.meta = {**store.meta, "curriculum": cur.name, "file": str(path), "seed": seed,
                           "overrides": [o.text for o in overrides or []]}
             if reuse:
@@ -283,14 +305,16 @@ def _job_for(cur, path: Path, root: Path, r: SeedRun, p: PlannedStep, checkpoint
     )
     reuse = getattr(r.store, "find_reuse", None)
     if p.reason == "reused" and reuse is not None and p.fingerprint in reuse.found:
-        store, sid = reuse.found[p.fingerprint]
-        job.reuse_from = str(store.artifact_file(sid))
+        store, sid, rec = reuse.found[p.fingerprint]
+        job.reuse_from = str(store.artifact_file(sid, rec))
         job.reuse_label = p.detail.removeprefix("reused from ")
-        job.extra["origin_record"] = dict(store.record(sid) or {})
+        job.extra["origin_record"] = dict(rec)
     return job
 
 
 def _samples(p: PlannedStep) -> int:
+    if p.reason in NO_TRAINING:
+        return 0
     return int(p.step.params.get("samples") or 0) if p.step.kind in ("learn", "distill") else 0
 
 
@@ -428,6 +452,15 @@ class _Scheduler:
         return all((r.seed, parent) not in self.pending for parent in p.step.parents)
 
     def _start_ready(self) -> None:
+        # steps that need no training finish at once, which can make their children ready
+        progress = True
+        while progress:
+            progress = False
+            for key in [k for k in self.pending if self._ready(k) and k not in self.running]:
+                r, p = self.pending[key]
+                if p.reason in NO_TRAINING:
+                    self._without_training(key, r, p)
+                    progress = True
         for key in [k for k in self.pending if self._ready(k) and k not in self.running]:
             if len(self.running) >= max(self.jobs, 1):
                 break
@@ -439,6 +472,27 @@ class _Scheduler:
             r.store.started(p)
             self.running.add(key)
             self.ex.submit(key, job)
+
+    def _without_training(self, key: Key, r: SeedRun, p: PlannedStep) -> None:
+        """A kept version put back, or an unrecorded artifact recorded: in this process,
+        which holds the run directory's lock and alone writes its index."""
+        label = ("its kept version " if p.reason == "restored" else "its unrecorded "
+                 "artifact ") + p.fingerprint[:12]
+        self.emit("start", {"seed": r.seed, "step": p.step.id, "kind": p.step.kind,
+                            "reason": p.reason, "resume": False, "samples": 0,
+                            "reused": label})
+        if p.reason == "restored":
+            rec = r.store.restore(p.step.id, p.fingerprint)
+        else:
+            manifest = r.store.recoverable(p.step.id, p.step.kind, p.fingerprint)
+            if manifest is None:  # it changed since the plan: train after all
+                raise PlaidError(f"step {p.step.id!r} (seed {r.seed}): its artifact changed "
+                                 "while the run started; run the same command again")
+            rec = r.store.recover(p.step.id, manifest)
+        self.pending.pop(key)
+        self.emit("finish", {"seed": r.seed, "step": p.step.id, **{
+            k: rec.get(k) for k in ("samples", "wall_time_s", "evaluation")},
+            "reused_from": label})
 
     def _handle(self, kind: str, key: Key, payload) -> None:
         if kind == "progress":

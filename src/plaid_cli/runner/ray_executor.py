@@ -211,7 +211,8 @@ def _run_in_worker(local: StepJob, on_update, art: Path, files: dict[str, Path],
         summary = run_step(local, on_update)
         return {"kind": "done", "summary": summary,
                 "files": _read({"artifact": art, **{k: v for k, v in files.items()
-                                                    if k != "checkpoint"}}), **info}
+                                                    if k not in ("checkpoint", "previous")}}),
+                **info}
     except KeyboardInterrupt:
         return {"kind": "interrupted", "files": _read(files), **info}
     except PlaidError as exc:
@@ -255,13 +256,9 @@ class _Reporter:
 # the executor (in the driver)
 # ----------------------------------------------------------------------------------------
 def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    from .. import fileio
+
+    fileio.write_bytes(path, data)
 
 
 class RayExecutor:
@@ -403,8 +400,9 @@ class RayExecutor:
             for k in sorted(out["files"], key=lambda k: k == "artifact"):
                 _write_atomic(files[k], out["files"][k])
         if out["kind"] == "done":
-            if "checkpoint" in files:  # a stale local checkpoint of this step
-                files["checkpoint"].unlink(missing_ok=True)
+            for k in ("checkpoint", "previous"):  # stale local checkpoints of this step
+                if k in files:
+                    files[k].unlink(missing_ok=True)
             return "done", key, {**out["summary"], "node": self.node_name(out["node_id"]),
                                  "attempts": out["attempt"], "resumed_at": out["resumed_at"]}
         if out["kind"] == "interrupted":

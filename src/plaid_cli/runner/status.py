@@ -46,7 +46,8 @@ def _evaluation(rec: dict) -> str:
 
 def run_status(run_dir: Path, planned: list | None = None) -> dict[str, Any]:
     """One run directory's steps: state (done, running, interrupted, pending, changed),
-    samples, wall time, evaluation; and who holds its lock."""
+    samples, wall time, evaluation; its kept versions (finished results of other
+    fingerprints, see :class:`.store.RunStore`); and who holds its lock."""
     store = RunStore(run_dir)
     holder = store.holder()
     order: list[str] = []
@@ -85,7 +86,15 @@ def run_status(run_dir: Path, planned: list | None = None) -> dict[str, Any]:
             else:
                 row["state"] = "interrupted"
         rows.append(row)
-    return {"dir": str(store.dir), "holder": holder, "steps": rows,
+    kept = []
+    for sid, versions in store.versions.items():
+        for fp, rec in versions.items():
+            problem = store.verify(sid, rec)
+            kept.append({"step": sid, "fingerprint": fp, "finished": rec.get("finished"),
+                         "samples": rec.get("samples"), "wall_time_s": rec.get("wall_time_s"),
+                         "evaluation": _evaluation(rec), "artifact": rec.get("artifact"),
+                         "state": "kept" if problem is None else f"kept ({problem})"})
+    return {"dir": str(store.dir), "holder": holder, "steps": rows, "versions": kept,
             "curriculum": store.meta.get("curriculum"), "seed": store.meta.get("seed")}
 
 

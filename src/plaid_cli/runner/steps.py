@@ -105,7 +105,7 @@ def evaluate_files(policies: list[tuple[str, Path]], tasks: list, episodes: int,
 # ----------------------------------------------------------------------------------------
 def _train(job: StepJob, on_update: OnUpdate) -> dict[str, Any]:
     from ..curriculum.specs import SPECS
-    from ..learn.train import TrainConfig, paths, train
+    from ..learn.train import TrainConfig, train
     from ..sim.rewards import make_reward_config
 
     p, out = job.params, Path(job.artifact)
@@ -127,32 +127,36 @@ def _train(job: StepJob, on_update: OnUpdate) -> dict[str, Any]:
     )
     if not learn:
         cfg.experts = [(_task(e["task"]), _ref(job, e["policy"])) for e in p["experts"].values()]
-    ckpt = paths(out)["checkpoint"]
-    # a checkpoint left by this very step (same fingerprint) resumes; any other is stale
-    m = train(cfg, resume=job.resume and ckpt.exists(), force=not job.resume,
+    # a checkpoint left by this very step (same fingerprint) resumes (or its previous one,
+    # if it is damaged); any other is stale. The step owns its artifact: it may replace it
+    # (a finished version of other settings was kept aside by the run store first)
+    m = train(cfg, resume=job.resume, force=not job.resume, overwrite=True,
               on_update=on_update)
     return {"sha256": m["sha256"], "samples": m["samples"], "wall_time_s": m["wall_time_s"],
             "evaluation": m.get("evaluation", {})}
 
 
 def _inject(job: StepJob, on_update: OnUpdate) -> dict[str, Any]:
+    from ..fileio import output_lock
+
     p = job.params
-    m, src = inject_file(_ref(job, p["from"]), Path(job.artifact), p["features"],
-                         init=p.get("init", "zero"), seed=int(p.get("seed", 0)),
-                         command=job.command, lineage=_lineage(job))
+    with output_lock(job.artifact, job.command):
+        m, src = inject_file(_ref(job, p["from"]), Path(job.artifact), p["features"],
+                             init=p.get("init", "zero"), seed=int(p.get("seed", 0)),
+                             command=job.command, lineage=_lineage(job))
     return {"sha256": m["sha256"], "samples": 0, "wall_time_s": 0.0,
             "evaluation": src.get("evaluation", {})}
 
 
 def _evaluate(job: StepJob, on_update: OnUpdate) -> dict[str, Any]:
-    from .store import write_json_atomic
+    from ..fileio import write_json
 
     p = job.params
     t0 = time.monotonic()
     pols = [(ref.get("step") or ref.get("path"), _ref(job, ref)) for ref in p["policies"]]
     results = evaluate_files(pols, [_task(t) for t in p["tasks"]], p["episodes"],
                              p["seconds"], p.get("reward", "paper"))
-    write_json_atomic(Path(job.artifact), {"step": job.step_id, "results": results})
+    write_json(Path(job.artifact), {"step": job.step_id, "results": results})
     return {"samples": 0, "wall_time_s": round(time.monotonic() - t0, 2),
             "evaluation": {f"{r['policy']}@{r['task']}": r["avg_reward"] for r in results}}
 
@@ -175,21 +179,33 @@ def _reuse(job: StepJob) -> dict[str, Any]:
     src, out = Path(job.reuse_from), Path(job.artifact)
     rec = job.extra.get("origin_record", {})
     out.parent.mkdir(parents=True, exist_ok=True)
-    pairs = [(src, out)]
+    pairs = []
     if job.kind in SPECS and SPECS[job.kind].trains:  # learn, distill: metrics files too
         from ..learn.train import paths
 
         for key in ("jsonl", "csv"):
             if paths(src)[key].exists():
                 pairs.append((paths(src)[key], paths(out)[key]))
-    for a, b in pairs:
-        tmp = b.with_name(f".{b.name}.{os.getpid()}.tmp")
+    pairs.append((src, out))
+    for a, b in pairs:  # metrics first, the artifact last (a finished step has it)
+        tmp = b.with_name(f".{b.name}.{os.getpid()}.reuse.tmp")
         tmp.unlink(missing_ok=True)
         try:
-            os.link(a, tmp)
-        except OSError:
-            shutil.copyfile(a, tmp)
-        os.replace(tmp, b)
+            try:
+                os.link(a, tmp)
+            except OSError:
+                shutil.copyfile(a, tmp)
+            os.replace(tmp, b)
+        except FileNotFoundError:  # the other run moved it (kept a version) meanwhile
+            tmp.unlink(missing_ok=True)
+            raise PlaidError(f"step {job.step_id}: the artifact to reuse from "
+                             f"{job.reuse_label} moved while it was copied (that run "
+                             "changed it); run again (or use --no-reuse)") from None
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            from ..fileio import fault
+
+            raise fault(b, "write", e) from None
     want = rec.get("artifact_sha256")
     if want and file_sha256(out) != want:
         out.unlink(missing_ok=True)

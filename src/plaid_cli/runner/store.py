@@ -2,41 +2,58 @@
 
 ``<runs>/<curriculum>/<seed>/`` holds one artifact per step (``<step>.pt``, or
 ``<step>.json`` for an evaluation), the learn steps' metrics and checkpoints beside them,
-``index.json`` and ``lock``. The index (format 1) is::
+``index.json``, ``lock`` and ``versions/``. The index (format 2) is::
 
-    {"format": 1, "curriculum": ..., "file": ..., "seed": ...,
+    {"format": 2, "curriculum": ..., "file": ..., "seed": ...,
      "steps": {<step id>: {"kind", "fingerprint", "params_fingerprint",
                            "parent_fingerprints", "parents", "tasks", "artifact",
                            "started", "finished", "sha256" (a policy's manifest hash),
                            "artifact_sha256" (the file's bytes), "samples",
-                           "wall_time_s", "evaluation", "reused_from"}}}
+                           "wall_time_s", "evaluation", "reused_from"}},
+     "versions": {<step id>: {<fingerprint>: <a finished record like the above>}}}
+
+**Paths are relative to the run directory** (``"artifact": "learn-flat.pt"``), so a copied
+or moved run directory works on its own; format-1 indexes recorded them from where the run
+was started (``models/plaid/0/learn-flat.pt``) and are migrated on read (an artifact always
+lives in its run directory), their fingerprints untouched.
+
+**A finished result is never destroyed.** When a step runs again with another fingerprint
+(other settings, ``--budget``, ``--set``), its finished version (artifact, metrics and
+record) first moves to ``versions/<step>/<fingerprint[:16]>/`` and into the index's
+``versions``; running the earlier settings again finds that version (``restored``: its
+files move back, verified by sha256, nothing is retrained). ``plaid prune`` removes kept
+versions, never the current one.
 
 A step is marked started before it runs and finished only after its artifact was renamed
 into place; a finished step counts as cached only while its artifact is there and hashes
 as recorded (records from before ``artifact_sha256`` are checked by the policy's manifest
-hash). ``lock`` is held with an exclusive ``flock`` by the one ``plaid run`` working in the
+hash). A policy that was renamed into place but never recorded (a kill between the two)
+is ``recovered`` from its manifest when its lineage names this step's fingerprint.
+
+``lock`` is held with an exclusive ``flock`` by the one ``plaid run`` working in the
 directory; the OS releases it when that process dies, so a kill -9 leaves no stale lock.
+The holder removes temporary files that a killed writer left in the directory.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import socket
+import shutil
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from .. import fileio
 from ..curriculum.plan import PlannedStep, file_sha256
-from ..errors import PlaidError
+from ..errors import EnvironmentFault, PlaidError
 
-INDEX_FORMAT = 1
+INDEX_FORMAT = 2
+VERSIONS = "versions"
 
 
-class RunLocked(PlaidError):
-    """Another process holds the run directory's lock."""
-
-    exit_code = 3
+class RunLocked(fileio.LockHeld):
+    """Another process holds the run directory's lock (exit code 3)."""
 
 
 def now() -> str:
@@ -44,13 +61,8 @@ def now() -> str:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """JSON written atomically (:func:`plaid_cli.fileio.write_json`)."""
+    fileio.write_json(path, data)
 
 
 def _bad_index(path: Path, why: str) -> PlaidError:
@@ -58,50 +70,117 @@ def _bad_index(path: Path, why: str) -> PlaidError:
                       "run afresh (its finished artifacts will be rebuilt)")
 
 
+#: the fields of a step record and the types they must have (None is allowed too)
+_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "kind": str, "fingerprint": str, "artifact": str, "started": str, "finished": str,
+    "sha256": str, "artifact_sha256": str, "samples": int, "wall_time_s": (int, float),
+    "evaluation": dict, "reused_from": str, "parents": list, "tasks": list,
+    "parent_fingerprints": dict, "params_fingerprint": str,
+}
+
+
+def _check_record(path: Path, where: str, rec: Any) -> None:
+    if not isinstance(rec, dict):
+        raise _bad_index(path, f"{where} is not a mapping")
+    for key, typ in _FIELDS.items():
+        val = rec.get(key)
+        if val is None:
+            continue
+        if isinstance(val, bool) or not isinstance(val, typ):
+            want = " or ".join(t.__name__ for t in (typ if isinstance(typ, tuple) else (typ,)))
+            raise _bad_index(path, f"{where} field {key!r} is a {type(val).__name__} "
+                             f"({val!r:.40}), not a {want}")
+
+
 def read_index(path: Path) -> dict[str, Any]:
-    """The index at ``path``, checked for shape; a clear error if it is not one."""
+    """The index at ``path``, checked for shape and field types, migrated to the current
+    format (paths relative to the run directory); a clear error if it is not one."""
     try:
-        data = json.loads(path.read_text())
+        raw = path.read_bytes()
+    except OSError as e:
+        raise EnvironmentFault(f"{path}: cannot read the run index ({e.strerror}); check "
+                               "its permissions") from None
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise _bad_index(path, f"not UTF-8 text: byte {e.start}") from None
     except json.JSONDecodeError as e:
         raise _bad_index(path, f"invalid JSON: {e.msg} at line {e.lineno}") from None
-    except OSError as e:
-        raise PlaidError(f"{path}: cannot read the run index ({e.strerror})") from None
     if not isinstance(data, dict) or not isinstance(data.get("steps"), dict):
         raise _bad_index(path, "no 'steps' mapping")
     fmt = data.get("format", 1)
-    if not isinstance(fmt, int) or fmt > INDEX_FORMAT:
-        raise _bad_index(path, f"format {fmt!r}; this plaid reads format {INDEX_FORMAT}")
+    if not isinstance(fmt, int) or isinstance(fmt, bool) or fmt > INDEX_FORMAT:
+        raise _bad_index(path, f"format {fmt!r}; this plaid reads formats up to "
+                         f"{INDEX_FORMAT} (a newer plaid wrote it? upgrade plaid)")
     for sid, rec in data["steps"].items():
-        if not isinstance(rec, dict):
-            raise _bad_index(path, f"step {sid!r} is not a mapping")
-        for key, typ in (("kind", str), ("fingerprint", str), ("artifact", str),
-                         ("started", str), ("finished", str), ("sha256", str),
-                         ("artifact_sha256", str)):
-            if key in rec and rec[key] is not None and not isinstance(rec[key], typ):
-                raise _bad_index(path, f"step {sid!r} field {key!r} is a "
-                                 f"{type(rec[key]).__name__}, not a string")
+        _check_record(path, f"step {sid!r}", rec)
+    versions = data.get("versions", {})
+    if not isinstance(versions, dict):
+        raise _bad_index(path, "'versions' is not a mapping")
+    for sid, kept in versions.items():
+        if not isinstance(kept, dict):
+            raise _bad_index(path, f"versions of step {sid!r} are not a mapping")
+        for fp, rec in kept.items():
+            _check_record(path, f"kept version {fp[:16]!r} of step {sid!r}", rec)
+    for sid, rec in data["steps"].items():
+        rec["artifact"] = _relative_artifact(rec.get("artifact"), sid, rec.get("kind", ""))
+    data["versions"] = versions
+    data["format"] = INDEX_FORMAT
     return data
 
 
+def _own_name(step_id: str, kind: str) -> str:
+    return f"{step_id}{'.json' if kind == 'evaluate' else '.pt'}"
+
+
+def _relative_artifact(given: Any, step_id: str, kind: str) -> str:
+    """A record's artifact path, relative to its run directory. Format 1 recorded it from
+    the directory the run was started in (``models/plaid/0/learn-flat.pt``); the artifact
+    itself always lives in its run directory, so such a path becomes its file name."""
+    own = _own_name(step_id, kind)
+    if not isinstance(given, str) or not given:
+        return own
+    p = Path(given)
+    if not p.is_absolute() and ".." not in p.parts and p.parts[:1] == (VERSIONS,):
+        return p.as_posix()
+    return p.name if p.name else own
+
+
+def _side_files(artifact: Path) -> list[Path]:
+    """The files that belong to a step's artifact: its metrics (learn, distill)."""
+    stem = artifact.name[: -len(".pt")] if artifact.name.endswith(".pt") else None
+    if stem is None:
+        return []
+    return [artifact.with_name(stem + ".metrics.jsonl"), artifact.with_name(stem + ".metrics.csv")]
+
+
 class RunStore:
-    """The index of one run directory (one curriculum, one seed), and its lock."""
+    """The index of one run directory (one curriculum, one seed), its kept versions and
+    its lock."""
 
     def __init__(self, run_dir: str | Path, lock_command: str | None = None):
         """Read the directory's index; with ``lock_command``, first take its lock for
-        that command (RunLocked if another process holds it)."""
+        that command (RunLocked if another process holds it) and clean up what a killed
+        writer left (temporary files)."""
         self.dir = Path(run_dir)
         self.index_path = self.dir / "index.json"
         self.lock_path = self.dir / "lock"
         self.records: dict[str, dict[str, Any]] = {}
+        self.versions: dict[str, dict[str, dict[str, Any]]] = {}
         self.meta: dict[str, Any] = {}
-        self._lock_fd: int | None = None
+        self._lock: fileio.FileLock | None = None
         if lock_command is not None:
             self.lock(lock_command)
         try:
             if self.index_path.exists():
                 data = read_index(self.index_path)
                 self.records = {k: dict(v) for k, v in data["steps"].items()}
-                self.meta = {k: v for k, v in data.items() if k not in ("steps", "format")}
+                self.versions = {k: {fp: dict(r) for fp, r in v.items()}
+                                 for k, v in data["versions"].items()}
+                self.meta = {k: v for k, v in data.items()
+                             if k not in ("steps", "format", "versions")}
+            if lock_command is not None:
+                fileio.clean_stale_temps(self.dir)
         except BaseException:
             self.unlock()
             raise
@@ -111,19 +190,27 @@ class RunStore:
         return self.records.get(step_id)
 
     def artifact_path(self, step_id: str, kind: str) -> Path:
-        return self.dir / f"{step_id}{'.json' if kind == 'evaluate' else '.pt'}"
+        return self.dir / _own_name(step_id, kind)
 
     def save(self) -> None:
-        write_json_atomic(self.index_path, {"format": INDEX_FORMAT, **self.meta,
-                                            "steps": self.records})
+        data: dict[str, Any] = {"format": INDEX_FORMAT, **self.meta, "steps": self.records}
+        if any(self.versions.values()):
+            data["versions"] = {k: v for k, v in self.versions.items() if v}
+        write_json_atomic(self.index_path, data)
 
     def started(self, p: PlannedStep) -> None:
-        self.records[p.step.id] = {
+        """Record that ``p`` starts; a finished version of it with another fingerprint is
+        kept first (see :meth:`keep`)."""
+        sid = p.step.id
+        old = self.records.get(sid)
+        if old and old.get("finished") and old.get("fingerprint") != p.fingerprint:
+            self.keep(sid)
+        self.records[sid] = {
             "kind": p.step.kind, "fingerprint": p.fingerprint,
             "params_fingerprint": p.params_fingerprint,
             "parent_fingerprints": dict(p.parent_fingerprints),
             "parents": list(p.step.parents), "tasks": list(p.step.tasks),
-            "artifact": str(self.artifact_path(p.step.id, p.step.kind)),
+            "artifact": _own_name(sid, p.step.kind),
             "started": now(),
         }
         self.save()
@@ -137,21 +224,19 @@ class RunStore:
         rec["finished"] = now()
         self.save()
 
-    def artifact_file(self, step_id: str) -> Path:
-        """The step's artifact: as recorded, or beside the index (a recorded relative path
-        is relative to where the run was started)."""
-        rec = self.records.get(step_id) or {}
-        own = self.artifact_path(step_id, rec.get("kind", ""))
-        given = rec.get("artifact")
-        if given and (Path(given).is_absolute() or Path(given).exists()):
-            return Path(given)
-        return own
+    def artifact_file(self, step_id: str, rec: dict[str, Any] | None = None) -> Path:
+        """The step's artifact (or that of ``rec``, a kept version): in the run directory,
+        where its record says."""
+        rec = rec if rec is not None else (self.records.get(step_id) or {})
+        return self.dir / _relative_artifact(rec.get("artifact"), step_id,
+                                             rec.get("kind", ""))
 
-    def verify(self, step_id: str) -> str | None:
-        """None if the finished step's artifact is intact, else "artifact missing" or
-        "artifact changed on disk" (the reasons :func:`~plaid_cli.curriculum.plan` gives)."""
-        rec = self.records.get(step_id) or {}
-        path = self.artifact_file(step_id)
+    def verify(self, step_id: str, rec: dict[str, Any] | None = None) -> str | None:
+        """None if the finished step's artifact (or kept version ``rec``'s) is intact, else
+        "artifact missing" or "artifact changed on disk" (the reasons
+        :func:`~plaid_cli.curriculum.plan` gives)."""
+        rec = rec if rec is not None else (self.records.get(step_id) or {})
+        path = self.artifact_file(step_id, rec)
         if not path.is_file():
             return "artifact missing"
         want = rec.get("artifact_sha256")
@@ -188,61 +273,151 @@ class RunStore:
         if changed:
             self.save()
 
+    # -- kept versions ---------------------------------------------------------------
+    def finished_records(self):
+        """Every finished record of the directory, current and kept: (step id,
+        fingerprint, record) in the index's order."""
+        for sid, rec in self.records.items():
+            if rec.get("finished"):
+                yield sid, rec.get("fingerprint"), rec
+        for sid, kept in self.versions.items():
+            for fp, rec in kept.items():
+                yield sid, fp, rec
+
+    def kept(self, step_id: str, fingerprint: str) -> dict[str, Any] | None:
+        """The kept version of ``step_id`` with ``fingerprint``, if its files are intact."""
+        rec = self.versions.get(step_id, {}).get(fingerprint)
+        if rec is None or self.verify(step_id, rec) is not None:
+            return None
+        return rec
+
+    def keep(self, step_id: str) -> Path | None:
+        """Move the step's finished version (artifact, metrics, record) aside into
+        ``versions/<step>/<fingerprint[:16]>/``; None if there was nothing intact to keep.
+
+        Crash-safe in this order: the index first names the version at its new place,
+        then the files move (metrics first, the artifact last); a kill in between leaves
+        either the current record valid or the kept one, never neither."""
+        rec = self.records.get(step_id)
+        if not rec or not rec.get("finished") or self.verify(step_id) is not None:
+            return None
+        fp = str(rec.get("fingerprint"))
+        src = self.artifact_file(step_id)
+        dest = self.dir / VERSIONS / step_id / fp[:16]
+        fileio.ensure_folder(dest)
+        kept = dict(rec, artifact=f"{VERSIONS}/{step_id}/{fp[:16]}/{src.name}")
+        self.versions.setdefault(step_id, {})[fp] = kept
+        self.save()
+        self._move([*_side_files(src), src], dest)
+        return dest / src.name
+
+    def restore(self, step_id: str, fingerprint: str) -> dict[str, Any]:
+        """Put the kept version with ``fingerprint`` back in place (the current finished
+        version is kept first); returns its record."""
+        rec = self.kept(step_id, fingerprint)
+        if rec is None:
+            raise PlaidError(f"{self.dir}: step {step_id!r} has no intact kept version "
+                             f"{fingerprint[:16]}")
+        cur = self.records.get(step_id)
+        if cur and cur.get("finished") and cur.get("fingerprint") != fingerprint:
+            self.keep(step_id)
+        src = self.artifact_file(step_id, rec)
+        self._move([*_side_files(src), src], self.dir)
+        self.records[step_id] = dict(rec, artifact=src.name, restored=now())
+        del self.versions[step_id][fingerprint]
+        self.save()
+        try:  # the emptied version folder
+            src.parent.rmdir()
+            src.parent.parent.rmdir()
+        except OSError:
+            pass
+        return self.records[step_id]
+
+    def recoverable(self, step_id: str, kind: str, fingerprint: str) -> dict[str, Any] | None:
+        """A policy at the step's place that this step's fingerprint made but the index
+        never recorded as finished (a kill between the artifact's rename and the index's):
+        its manifest (content hash verified), else None."""
+        if kind == "evaluate":
+            return None
+        path = self.artifact_path(step_id, kind)
+        if not path.is_file():
+            return None
+        from ..errors import ArtifactError
+        from ..policy import artifact
+
+        try:
+            m = artifact.read_manifest(path)
+        except ArtifactError:
+            return None
+        lin = m.get("lineage") or {}
+        if lin.get("fingerprint") != fingerprint or lin.get("step") != step_id:
+            return None
+        return m
+
+    def recover(self, step_id: str, manifest: dict[str, Any]) -> dict[str, Any]:
+        """Record a :meth:`recoverable` artifact as the step's finished version."""
+        summary = {k: manifest[k] for k in ("sha256", "samples", "wall_time_s") if k in manifest}
+        summary["evaluation"] = manifest.get("evaluation") or {}
+        summary["recovered"] = now()
+        self.finished(step_id, summary)
+        return self.records[step_id]
+
+    def prune(self, step_ids: list[str] | None = None, dry_run: bool = False) -> list[Path]:
+        """Remove kept versions (of ``step_ids``, or all); never the current ones. Returns
+        the folders removed (or that would be, ``dry_run``)."""
+        gone = []
+        for sid in list(self.versions):
+            if step_ids is not None and sid not in step_ids:
+                continue
+            for fp in list(self.versions[sid]):
+                folder = self.artifact_file(sid, self.versions[sid][fp]).parent
+                gone.append(folder)
+                if not dry_run:
+                    del self.versions[sid][fp]
+        if not dry_run and gone:
+            self.save()  # the index first: a kill leaves orphaned files, never dangling records
+            for folder in gone:
+                shutil.rmtree(folder, ignore_errors=True)
+            for sid in {f.parent.name for f in gone}:
+                try:
+                    (self.dir / VERSIONS / sid).rmdir()
+                except OSError:
+                    pass
+            try:
+                (self.dir / VERSIONS).rmdir()
+            except OSError:
+                pass
+        return gone
+
+    @staticmethod
+    def _move(files: list[Path], dest: Path) -> None:
+        for f in files:
+            if f.exists():
+                try:
+                    os.replace(f, dest / f.name)
+                except OSError as e:
+                    raise fileio.fault(f, f"move into {dest}", e) from None
+
     # -- lock ------------------------------------------------------------------------
     def lock(self, command: str = "") -> None:
         """Take the directory's exclusive lock or raise :class:`RunLocked` at once."""
-        import fcntl
-
-        self.dir.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            h = self.holder() or {}
+        lock = fileio.FileLock(self.lock_path, remove=False)
+        info = lock.acquire(command)
+        if info is not None:
             raise RunLocked(
-                f"{self.dir} is in use by another plaid run (pid {h.get('pid', '?')} on host "
-                f"{h.get('host', '?')}, started {h.get('started', '?')}"
-                + (f": {h['command']}" if h.get("command") else "")
-                + "); one run at a time per run directory. Wait for it to finish, or stop "
-                "it (Ctrl-C or kill; its steps resume) and run again."
-            ) from None
-        info = json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
-                           "started": now(), "command": command})
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, info.encode(), 0)
-        self._lock_fd = fd
+                f"{self.dir} is in use by another plaid run ({fileio.describe_holder(info)}); "
+                "one run at a time per run directory. Wait for it to finish, or stop "
+                "it (Ctrl-C or kill; its steps resume) and run again.")
+        self._lock = lock
 
     def unlock(self) -> None:
-        if self._lock_fd is not None:
-            import fcntl
-
-            os.ftruncate(self._lock_fd, 0)
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
-            self._lock_fd = None
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def holder(self) -> dict[str, Any] | None:
         """Who holds the lock (pid, host, started, command), or None if nobody does."""
-        import fcntl
-
-        try:
-            fd = os.open(self.lock_path, os.O_RDONLY)
-        except OSError:
-            return None
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-            except OSError:  # held
-                try:
-                    info = json.loads(os.pread(fd, 4096, 0) or b"{}")
-                except ValueError:
-                    info = {}
-                return info if isinstance(info, dict) else {}
-            fcntl.flock(fd, fcntl.LOCK_UN)
-            return None
-        finally:
-            os.close(fd)
+        return fileio.FileLock(self.lock_path, remove=False).holder()
 
 
 def resolve(ref: str, runs: str | Path = "models") -> Path:
@@ -271,9 +446,14 @@ def resolve(ref: str, runs: str | Path = "models") -> Path:
 
 
 def find_finished(runs_root: Path, fingerprint: str, exclude: Path | None = None
-                  ) -> tuple[RunStore, str] | None:
+                  ) -> tuple[RunStore, str, dict[str, Any]] | None:
     """A finished, verified step with this fingerprint in any run under ``runs_root``
-    (``<runs>/<curriculum>/<seed>/index.json``), other than in ``exclude``."""
+    (``<runs>/<curriculum>/<seed>/index.json``), current or kept, other than in
+    ``exclude``: (its store, step id, record).
+
+    Safe beside other runs writing under the same root: an index is replaced atomically,
+    so it reads whole or not at all, and a record counts only once its artifact hashes as
+    recorded (a half-written or moving file does not)."""
     root = Path(runs_root)
     if not root.is_dir():
         return None
@@ -285,8 +465,7 @@ def find_finished(runs_root: Path, fingerprint: str, exclude: Path | None = None
             store = RunStore(d)
         except PlaidError:
             continue  # another run's bad index is that run's problem
-        for sid, rec in store.records.items():
-            if rec.get("fingerprint") == fingerprint and rec.get("finished") and \
-                    store.verify(sid) is None:
-                return store, sid
+        for sid, fp, rec in store.finished_records():
+            if fp == fingerprint and store.verify(sid, rec) is None:
+                return store, sid, rec
     return None

@@ -186,7 +186,9 @@ class RunProgress:
 
     def _on_start(self, key: tuple, info: dict) -> None:
         self.k += 1
-        how = ("reusing " + info["reused"]) if info.get("reused") else (
+        verb = {"restored": "restoring ", "recovered": "recording "}.get(info.get("reason"),
+                                                                       "reusing ")
+        how = (verb + info["reused"]) if info.get("reused") else (
             "resuming" if info.get("resume") else info["reason"])
         self.log(f"[bold]▶ {info['step']}[/] ({info['kind']}, seed {info['seed']}, {how})"
                  f"  [dim]step {self.k} of {self.n_steps}[/]")
@@ -254,7 +256,9 @@ class RunProgress:
                          for k, v in ev.items())
         self.log(f"  ✓ {info['step']}  {info.get('samples', 0):,} samples, "
                  f"{info.get('wall_time_s', 0):.0f} s" + (f"; avg reward {figs}" if figs else "")
-                 + (f"  [dim](reused from {info['reused_from']})[/]"
+                 + (f"  [dim]({info['reused_from']})[/]" if str(info.get("reused_from", ""))
+                    .startswith(("restored ", "recovered ")) else
+                    f"  [dim](reused from {info['reused_from']})[/]"
                     if info.get("reused_from") else "")
                  + (f"  [dim](on {info['node']})[/]" if info.get("node") else ""))
         self._refresh()

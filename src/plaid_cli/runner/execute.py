@@ -492,7 +492,7 @@ class _Scheduler:
         self.pending.pop(key)
         self.emit("finish", {"seed": r.seed, "step": p.step.id, **{
             k: rec.get(k) for k in ("samples", "wall_time_s", "evaluation")},
-            "reused_from": label})
+            "reused_from": f"{p.reason} from {label}"})
 
     def _handle(self, kind: str, key: Key, payload) -> None:
         if kind == "progress":

@@ -63,6 +63,7 @@ RewardPreset = _choices("RewardPreset", REWARDS)
 InjectInit = _choices("InjectInit", INJECT_INITS)  # the new input branch's weights
 PlanFormat = _choices("PlanFormat", ("text", "mermaid", "dot"))  # table, Mermaid, Graphviz
 Executor = _choices("Executor", ("local", "ray"))  # where plaid run runs the steps
+EvalSplit = _choices("EvalSplit", ("validation", "test"))  # evaluate.SPLITS
 
 RunsOpt = Annotated[Path, typer.Option(
     "--runs", help="Where runs are stored (<runs>/<curriculum>/<seed>).")]
@@ -227,8 +228,11 @@ def eval_(
                                           max=L.EVAL_EPISODES_MAX)] = 10,
     seconds: Annotated[float, typer.Option(help="Seconds per episode.", min=L.EVAL_SECONDS_MIN,
                                            max=L.EVAL_SECONDS_MAX)] = 20.0,
-    seed: Annotated[Optional[int], typer.Option(help="Evaluation terrain seed.", min=0,
-                                                max=L.SEED_MAX)] = None,
+    split: Annotated[EvalSplit, typer.Option(
+        help="Evaluation split: validation (for every decision) or test (only to report "
+             "final results).")] = EvalSplit.validation,
+    seed: Annotated[Optional[int], typer.Option(
+        help="Another terrain seed instead of the split's.", min=0, max=L.SEED_MAX)] = None,
     reward: Annotated[str, typer.Option(
         metavar="<" + "|".join(p.value for p in RewardPreset) + ">[,...]",
         help="Reward preset(s) to score with, comma-separated: "
@@ -241,7 +245,7 @@ def eval_(
 ) -> None:
     """Evaluate policies: average reward per step, distance, speed, falls, time survived."""
     from . import fileio
-    from .evaluate import EVAL_SEED, evaluate
+    from .evaluate import evaluate, split_name, split_seed
     from .outputs import check_output
     from .policy import artifact
     from .sim.rewards import make_reward_config
@@ -253,6 +257,7 @@ def eval_(
                          "(plaid env list shows them)")
     if json_out is not None:
         check_output(json_out, policies, force, flag="--json")
+    terrain_seed = split_seed(split.value) if seed is None else seed
     configs = {name: make_reward_config(name) for name in presets}
     results = []
     for path in policies:
@@ -261,8 +266,8 @@ def eval_(
         for t in task_list:
             first = None
             for name, cfg in configs.items():
-                r = evaluate(policy, t, episodes=episodes, seconds=seconds,
-                             seed=EVAL_SEED if seed is None else seed, reward=cfg)
+                r = evaluate(policy, t, episodes=episodes, seconds=seconds, seed=terrain_seed,
+                             reward=cfg)
                 r.update(policy=str(path), sha256=manifest["sha256"], reward=name)
                 if first is None:
                     first = r
@@ -271,21 +276,25 @@ def eval_(
                     first[f"avg_reward_alive_{name}"] = r["avg_reward_alive"]
             first[f"avg_reward_{presets[0]}"] = first["avg_reward"]
             results.append(first)
-    out.print(_eval_table(results, presets, episodes, seconds))
+    out.print(_eval_table(results, presets, episodes, seconds, split_name(terrain_seed)))
     if json_out is not None:
         fileio.write_json(json_out, results)
         out.print(f"wrote {json_out}")
 
 
-def _eval_table(results: list[dict], presets: list[str], episodes: int, seconds: float):
-    table = Table(title=f"evaluation: {episodes} episodes x {seconds:g} s")
+def _eval_table(results: list[dict], presets: list[str], episodes: int, seconds: float,
+                split: str):
+    table = Table(title=f"evaluation ({split} split): {episodes} episodes x {seconds:g} s; "
+                  "avg reward ± its standard error")
     rewards = [f"avg reward ({n})" for n in presets] if len(presets) > 1 else ["avg reward"]
     for col in ("policy", "task", *rewards, "alive reward", "distance m", "speed m/s",
                 "falls", "survived s", "joint err rad"):
         table.add_column(col, justify="left" if col in ("policy", "task") else "right")
     for r in results:
         table.add_row(
-            Path(r["policy"]).name, r["task"], *(f"{r[f'avg_reward_{n}']:.3f}" for n in presets),
+            Path(r["policy"]).name, r["task"],
+            f"{r[f'avg_reward_{presets[0]}']:.3f} ± {r['avg_reward_se']:.3f}",
+            *(f"{r[f'avg_reward_{n}']:.3f}" for n in presets[1:]),
             f"{r['avg_reward_alive']:.3f}", f"{r['distance']:.1f}", f"{r['speed']:.2f}",
             f"{r['falls']}/{r['episodes']}", f"{r['time_survived']:.1f}", f"{r['joint_error']:.3f}",
         )

@@ -2,12 +2,14 @@
 
 One episode per env, all episodes of a task in one batched env (so 10 episodes cost about
 what one does on two cores). Each episode runs up to ``seconds`` of simulated time with
-the policy's mean action (no exploration), on terrains drawn from an evaluation seed that
-training never uses by default.
+the policy's mean action (no exploration), on terrains drawn from an evaluation split
+(:data:`SPLITS`: *validation* by default, *test* for reporting) that training never uses.
 
 Per task:
 - ``avg_reward``: mean per-step reward over the whole time budget, a fall counting 0 for
-  the steps it did not survive (so falling early cannot look good; the paper's measure);
+  the steps it did not survive (so falling early cannot look good; the paper's measure),
+  and ``avg_reward_se``, its standard error over the episodes;
+- ``split``, ``seed``: where the terrains came from;
 - ``avg_reward_alive``: mean per-step reward over the steps survived;
 - ``distance`` (m), ``speed`` (m/s, distance / time survived), ``falls`` (count),
   ``time_survived`` (s), ``joint_error`` (mean |q - q_ref| over joints and steps, rad,
@@ -28,7 +30,25 @@ from .sim.rewards import RewardConfig
 from .sim.tasks import TaskSpec
 from .sim.vec import VecBiped
 
-EVAL_SEED = 1_000_003
+#: The evaluation splits: the first seed of each (episode i of a split runs on the terrain
+#: of ``seed + i``, up to 256 episodes; training runs use small seeds, so no training
+#: episode shares a terrain with either). *validation* is for every decision (tuning,
+#: probes, defaults); *test* only reports final results, and nothing is chosen on it.
+SPLITS = {"validation": 1_000_003, "test": 2_000_003}
+EVAL_SEED = SPLITS["validation"]
+
+
+def split_seed(split: str) -> int:
+    """The first terrain seed of an evaluation split; a ValueError naming the splits."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown evaluation split {split!r}; the splits are "
+                         f"{', '.join(SPLITS)}")
+    return SPLITS[split]
+
+
+def split_name(seed: int) -> str:
+    """``validation`` or ``test`` for a split's seed, else ``seed N``."""
+    return next((name for name, s in SPLITS.items() if s == seed), f"seed {seed}")
 
 
 @dataclass
@@ -94,11 +114,17 @@ def evaluate(
     finally:
         torch.set_num_threads(old)
     t_alive = survived / biped.CONTROL_HZ
+    per_ep = total / steps
     out = {
         "task": env.tasks[0].name,
         "episodes": episodes,
         "seconds": seconds,
-        "avg_reward": float((total / steps).mean()),
+        "split": split_name(seed),
+        "seed": int(seed),
+        "avg_reward": float(per_ep.mean()),
+        # the standard error of the mean over episodes: the evaluation's own noise
+        "avg_reward_se": float(per_ep.std(ddof=1) / math.sqrt(episodes)) if episodes > 1
+        else 0.0,
         "avg_reward_alive": float((total / np.maximum(survived, 1)).mean()),
         "distance": float(distance.mean()),
         "speed": float((distance / np.maximum(t_alive, 1e-9)).mean()),
@@ -106,7 +132,7 @@ def evaluate(
         "time_survived": float(t_alive.mean()),
         "joint_error": float((joint_err / np.maximum(survived, 1)).mean()),
         "per_episode": {
-            "avg_reward": (total / steps).round(4).tolist(),
+            "avg_reward": per_ep.round(4).tolist(),
             "distance": distance.round(3).tolist(),
             "fell": fell.tolist(),
         },

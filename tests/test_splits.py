@@ -74,3 +74,19 @@ def test_the_test_split_reevaluation_resumes_without_redoing_work(tmp_path, monk
     monkeypatch.setattr(test_split, "evaluate", refuse)
     again = test_split.main(args)
     assert again["runs"] == first["runs"]
+
+
+def test_the_test_split_tables_show_what_the_json_holds(tmp_path):
+    import evaluate_test_split
+    import test_split_tables
+
+    run = REPO / "models" / "plaid_reset_std" / "0"
+    data = evaluate_test_split.main([str(run), "--episodes", "2", "--seconds", "0.3",
+                                     "--phases", "final", "--out", str(tmp_path / "t.json")])
+    md = test_split_tables.tables(data)
+    entries = data["runs"][run.as_posix()]
+    mean = sum(entries[f"final/{t}/0.3s"]["avg_reward"] for t in test_split_tables.TASKS) / 5
+    assert "| plaid_reset_std (0) |" in md  # the method: the run's curriculum folder
+    assert f"{mean:.3f}" in md and "Mixed terrain" not in md and "Retention" not in md
+    falls = sum(entries[f"final/{t}/0.3s"]["falls"] for t in test_split_tables.TASKS)
+    assert f"{falls}/10" in md

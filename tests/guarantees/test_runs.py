@@ -204,3 +204,21 @@ def test_a_damaged_checkpoint_does_not_wedge_a_run(plaid, tmp_path, tiny_run):
     assert list(run.glob("flat.ckpt.pt.damaged*")) and not (run / "flat.ckpt.pt").exists()
     assert read_index(run)["flat"]["finished"] and (run / "flat.pt").is_file()
     assert _plan(plaid, cur, cwd=tmp_path).count("cached") == 5
+
+
+def test_prune_never_removes_anything_outside_versions(tmp_path, tiny_run):
+    from plaid_cli.runner.store import RunStore
+
+    _, run = tiny_run
+    data = json.loads((run / "index.json").read_text())
+    # a hand-edited kept version that names the run directory's own artifact
+    data["versions"] = {"flat": {"0" * 64: dict(data["steps"]["flat"], artifact="flat.pt")}}
+    (run / "index.json").write_text(json.dumps(data))
+    before = sorted(p.name for p in run.iterdir())
+    store = RunStore(run, lock_command="test")
+    try:
+        assert store.prune() == []
+    finally:
+        store.unlock()
+    assert sorted(p.name for p in run.iterdir()) == before
+    assert "versions" not in json.loads((run / "index.json").read_text())

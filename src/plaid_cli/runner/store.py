@@ -365,16 +365,21 @@ class RunStore:
     def prune(self, step_ids: list[str] | None = None, dry_run: bool = False) -> list[Path]:
         """Remove kept versions (of ``step_ids``, or all); never the current ones. Returns
         the folders removed (or that would be, ``dry_run``)."""
-        gone = []
+        gone, dropped = [], False
+        root = (self.dir / VERSIONS).resolve()
         for sid in list(self.versions):
             if step_ids is not None and sid not in step_ids:
                 continue
             for fp in list(self.versions[sid]):
                 folder = self.artifact_file(sid, self.versions[sid][fp]).parent
-                gone.append(folder)
+                # only ever a folder inside versions/ (a hand-edited record could name the
+                # run directory itself): otherwise the record goes, its files stay
+                if folder.resolve().parent.parent == root:
+                    gone.append(folder)
                 if not dry_run:
                     del self.versions[sid][fp]
-        if not dry_run and gone:
+                    dropped = True
+        if not dry_run and dropped:
             self.save()  # the index first: a kill leaves orphaned files, never dangling records
             for folder in gone:
                 shutil.rmtree(folder, ignore_errors=True)

@@ -17,6 +17,8 @@ def test_version_is_the_packages_and_the_changelogs(plaid):
     declared = re.search(r'^version = "([^"]+)"', (root / "pyproject.toml").read_text(), re.M)
     assert declared and declared.group(1) == __version__
     assert f"## [{__version__}]" in (root / "CHANGELOG.md").read_text()
+    cited = re.search(r"^version: (\S+)$", (root / "CITATION.cff").read_text(), re.M)
+    assert cited and cited.group(1) == __version__
     assert f"plaid {__version__}" in plaid("--version").stdout
 
 
@@ -130,3 +132,79 @@ def test_runs_option_is_where_run_steps_are_found(plaid, tmp_path):
         assert p.returncode == 2 and f"under {runs}" in p.stderr
     p = plaid("validate", "curricula/quickstart.yaml", "--runs", runs)
     assert "valid" in p.stdout and not runs.exists()
+
+
+def test_python_dash_m_plaid_cli_is_the_cli():
+    import subprocess
+    import sys
+
+    from plaid_cli import __version__
+
+    p = subprocess.run([sys.executable, "-m", "plaid_cli", "--version"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == f"plaid {__version__}", p.stderr
+
+
+def test_help_starts_without_torch_or_mujoco():
+    """``plaid --help`` (with shell completion on) imports neither: it stays fast."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom plaid_cli.cli import main\nsys.argv = ['plaid', '--help']\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('torch', 'mujoco') if m in sys.modules), file=sys.stderr)")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert p.stderr.strip().splitlines()[-1] == "[]", p.stderr
+    assert "--install-completion" in p.stdout and "--show-completion" in p.stdout
+
+
+def test_shell_completion_script_and_completions(plaid):
+    """``plaid --show-completion bash`` prints the script that ``--install-completion``
+    installs; the shell then asks plaid itself for the words (commands, choices)."""
+    script = plaid("--show-completion", "bash", pre="pass").stdout
+    assert "_PLAID_COMPLETE=complete_bash" in script and "complete " in script
+    ask = {"_PLAID_COMPLETE": "complete_bash", "COMP_CWORD": "3",
+           "COMP_WORDS": "plaid train --algo "}
+    assert plaid(pre="pass", env=ask).stdout.split() == ["ppo", "ptd"]
+    ask.update(COMP_CWORD="1", COMP_WORDS="plaid ru")
+    assert plaid(pre="pass", env=ask).stdout.split() == ["run"]
+
+
+def test_help_keeps_square_brackets_and_shows_no_bool_metavar(plaid):
+    """Rich markup would read ``[ray]`` as a style and drop it; flags take no value, so
+    they show no type."""
+    wide = {"COLUMNS": "200"}
+    run_help = plaid("run", "--help", env=wide).stdout
+    assert '"plaid-cli[ray]"' in run_help  # was "plaid-cli"
+    assert '"plaid-cli[tensorboard]"' in plaid("train", "--help", env=wide).stdout
+    for cmd in ([], ["run"], ["train"], ["report"], ["status"], ["models", "list"]):
+        assert "<bool>" not in plaid(*cmd, "--help", env=wide).stdout, cmd
+    assert "--quiet" in run_help and "--json" in run_help
+
+
+def test_command_help_does_not_break_sentences(plaid):
+    """A docstring's line breaks are not the help's: on a wide terminal each command's
+    summary in ``plaid --help`` is one line (rich kept the docstring's breaks there)."""
+    listing = plaid("--help", env={"COLUMNS": "200"}).stdout
+    for summary in ("interrupted or pending; samples, wall time, evaluation.",
+                    "Tables 1-2 with the paper's numbers; falls;",
+                    "(finished results of other settings); the current version"):
+        assert summary in listing, summary
+
+
+def test_every_command_help_is_one_line_per_paragraph():
+    import typer
+
+    from plaid_cli import cli
+
+    def commands(group, path):
+        for name, cmd in getattr(group, "commands", {}).items():
+            yield path + [name], cmd
+            yield from commands(cmd, path + [name])
+
+    found = list(commands(typer.main.get_command(cli.app), ["plaid"]))
+    assert len(found) >= 15
+    for path, cmd in found:
+        for paragraph in (cmd.help or "").split("\n\n"):
+            assert "\n" not in paragraph, (path, paragraph)

@@ -156,10 +156,11 @@ def test_no_import_cycle_among_the_modules():
 
 
 def test_nothing_imports_the_cli():
-    """The library works without the CLI: no module imports cli.py, not even lazily."""
+    """The library works without the CLI: no module imports cli.py, not even lazily, but
+    ``__main__.py`` (``python -m plaid_cli``, the CLI's own entry point)."""
     cli = f"{PACKAGE}.cli"
     users = sorted(m for m, deps in import_graph(lazy=True).items() if cli in deps)
-    assert users == []
+    assert users == [f"{PACKAGE}.__main__"]
 
 
 #: the layers (docs/ARCHITECTURE.md): each part of the package and the other parts its
@@ -185,6 +186,7 @@ LAYERS = {
     "cli_args": FLOOR,
 }
 LAYERS["cli"] = set(LAYERS)  # the top: any part (most of them inside its commands)
+LAYERS["__main__"] = {"cli"}  # python -m plaid_cli: the CLI's entry point, above it
 #: third-party packages a part must not import when it is imported: the curriculum is
 #: validated and planned without torch or MuJoCo, the simulator runs without torch
 HEAVY = {"curriculum": {"torch", "mujoco"}, "sim": {"torch"}, "runner": {"torch", "mujoco"}}

@@ -6,14 +6,18 @@ the first)."""
 
 from __future__ import annotations
 
+import inspect
+import json
 import os
 import sys
+from contextlib import contextmanager, redirect_stdout
 from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from . import __version__
@@ -25,7 +29,7 @@ app = typer.Typer(
     name="plaid",
     help="Progressive multi-skill RL of locomotion (PLAID) for a MuJoCo planar biped.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,  # plaid --install-completion / --show-completion
     pretty_exceptions_enable=False,
 )
 env_app = typer.Typer(help="The simulated tasks and their Gymnasium envs.", no_args_is_help=True)
@@ -39,6 +43,42 @@ err = Console(stderr=True)
 
 #: where runs are stored unless --runs says otherwise: <runs>/<curriculum>/<seed>
 RUNS_DIR = Path("models")
+
+JsonOpt = Annotated[bool, typer.Option(
+    "--json", help="Print JSON on stdout instead of the table or lines (nothing else goes "
+    "there: progress and notices go to stderr).")]
+
+
+def _print_json(data) -> None:
+    """``data`` as JSON on stdout, plain (``| jq`` reads it; no rich styling or wrapping)."""
+    print(json.dumps(data, indent=2, default=str), flush=True)
+
+
+@contextmanager
+def _stdout_to_stderr(on: bool):
+    """With ``--json``: what a command would print on stdout (its lines, a library's) goes
+    to stderr instead, so that stdout holds the JSON alone (``out`` writes to whatever
+    ``sys.stdout`` is at the time)."""
+    if not on:
+        yield
+        return
+    with redirect_stdout(sys.stderr):
+        yield
+
+
+def _policy_row(path: Path, m: dict) -> dict:
+    """A policy file in JSON: ``models list --json``'s row, the start of what ``train``,
+    ``distill`` and ``inject --json`` print about the file they wrote."""
+    return {"file": str(path), "sha256": m["sha256"], "tasks": m["tasks"],
+            "features": m["network"]["features"], "learner": m["learner"],
+            "samples": m["samples"]}
+
+
+def _written(path: Path, m: dict, **extra) -> dict:
+    """What ``train``, ``distill`` and ``inject --json`` print: the file written, its hash,
+    samples, wall time and evaluation."""
+    return {**_policy_row(path, m), "wall_time_s": m["wall_time_s"],
+            "evaluation": m.get("evaluation", {}), **extra}
 
 
 # The choices of the options that take one of a fixed set of words, as enums so that
@@ -93,11 +133,9 @@ def _root(
 
 @env_app.command("list")
 def env_list(
-    json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """List the tasks: Gymnasium ids, spaces and terrain parameters."""
-    import json
-
     from .sim import biped, observations as obs_mod, terrain
     from .sim.tasks import BUILTIN_TASKS
 
@@ -114,7 +152,7 @@ def env_list(
             }
         )
     if json_out:
-        out.print_json(json.dumps(rows))
+        _print_json(rows)
         return
     first = rows[0]
     table = Table(
@@ -146,17 +184,23 @@ EvalEpisodesOpt = Annotated[int, typer.Option(
 TensorBoardOpt = Annotated[Optional[Path], typer.Option(
     "--tensorboard", metavar="DIR",
     help="Also write TensorBoard events (the metrics' names) to DIR/<run>; needs "
-         'pip install "plaid-cli[tensorboard]".')]
+         # \\[: a bracket, not rich markup (which would drop "[tensorboard]")
+         'pip install "plaid-cli\\[tensorboard]".')]
 
 
-def _run_training(cfg, resume: bool, force: bool, title: str) -> None:
-    """Train with a progress display, then print what was written and its evaluation."""
+def _run_training(cfg, resume: bool, force: bool, title: str, as_json: bool = False) -> None:
+    """Train with a progress display (stderr), then print what was written and its
+    evaluation (``as_json``: as JSON, see :func:`_written`)."""
     from .learn.train import planned_samples, train as run_train
     from .ui import TrainProgress
 
-    with TrainProgress(err, planned_samples(cfg), title=title) as progress:
+    with (_stdout_to_stderr(as_json),
+          TrainProgress(err, planned_samples(cfg), title=title) as progress):
         manifest = run_train(cfg, resume=resume, force=force, on_update=progress.update,
                              on_notice=progress.notice)
+    if as_json:
+        _print_json(_written(cfg.out, manifest))
+        return
     out.print(f"wrote {cfg.out}  (sha256 {manifest['sha256'][:12]}, {manifest['samples']:,} "
               f"samples, {manifest['wall_time_s']:.0f} s)")
     for t, r in manifest.get("evaluation", {}).items():
@@ -199,6 +243,7 @@ def train(
     checkpoint_every: Annotated[float, typer.Option(help="Seconds between checkpoints.", min=1)] = 60.0,
     eval_episodes: EvalEpisodesOpt = 5,
     tensorboard: TensorBoardOpt = None,
+    json_out: JsonOpt = False,
 ) -> None:
     """Train a policy by RL (PPO or PTD) on one or more tasks."""
     from .cli_args import command_line, parse_set
@@ -215,7 +260,7 @@ def train(
         reward=make_reward_config(reward.value), checkpoint_every_s=checkpoint_every,
         eval_episodes=eval_episodes, command=command_line(), tensorboard=tensorboard,
     )
-    _run_training(cfg, resume, force, f"{algo} on {','.join(task_list)}")
+    _run_training(cfg, resume, force, f"{algo} on {','.join(task_list)}", json_out)
 
 
 @app.command("eval")
@@ -239,34 +284,53 @@ def eval_(
              + ", ".join(p.value for p in RewardPreset)
              + " (paper,terrainrl prints both side by side).")] = "paper",
     json_out: Annotated[Optional[Path], typer.Option(
-        "--json", help="Also write JSON here (an existing file only with --force).")] = None,
+        "--json", metavar="PATH|-", help="Also write JSON to PATH (an existing file only "
+        "with --force); - prints it on stdout instead of the table.")] = None,
     runs_dir: RunsOpt = RUNS_DIR,
     force: OverwriteOpt = False,
 ) -> None:
     """Evaluate policies: average reward per step, distance, speed, falls, time survived."""
     from . import fileio
-    from .evaluate import evaluate, split_name, split_seed
+    from .evaluate import split_name, split_seed
     from .outputs import check_output
-    from .policy import artifact
-    from .sim.rewards import make_reward_config
 
     presets = _reward_presets(reward)
     task_list = _csv(tasks)
     if not task_list:
         raise PlaidError(f"--tasks {tasks!r} names no task; give one or more, comma-separated "
                          "(plaid env list shows them)")
-    if json_out is not None:
+    to_stdout = json_out is not None and str(json_out) == "-"
+    if json_out is not None and not to_stdout:
         check_output(json_out, policies, force, flag="--json")
     terrain_seed = split_seed(split.value) if seed is None else seed
+    with _stdout_to_stderr(to_stdout):
+        results = _evaluate_all([_resolve_policy(p, runs_dir) for p in policies], task_list,
+                                presets, episodes, seconds, terrain_seed)
+    if to_stdout:
+        _print_json(results)
+        return
+    out.print(_eval_table(results, presets, episodes, seconds, split_name(terrain_seed)))
+    if json_out is not None:
+        fileio.write_json(json_out, results)
+        out.print(f"wrote {json_out}")
+
+
+def _evaluate_all(paths: list[Path], tasks: list[str], presets: list[str], episodes: int,
+                  seconds: float, seed: int) -> list[dict]:
+    """One row per (policy, task): the first preset's figures, and the other presets'
+    average rewards of the same episodes as ``avg_reward_<preset>``."""
+    from .evaluate import evaluate
+    from .policy import artifact
+    from .sim.rewards import make_reward_config
+
     configs = {name: make_reward_config(name) for name in presets}
     results = []
-    for path in policies:
-        path = _resolve_policy(path, runs_dir)
+    for path in paths:
         policy, manifest = artifact.load_policy(path)
-        for t in task_list:
+        for t in tasks:
             first = None
             for name, cfg in configs.items():
-                r = evaluate(policy, t, episodes=episodes, seconds=seconds, seed=terrain_seed,
+                r = evaluate(policy, t, episodes=episodes, seconds=seconds, seed=seed,
                              reward=cfg)
                 r.update(policy=str(path), sha256=manifest["sha256"], reward=name)
                 if first is None:
@@ -276,10 +340,7 @@ def eval_(
                     first[f"avg_reward_alive_{name}"] = r["avg_reward_alive"]
             first[f"avg_reward_{presets[0]}"] = first["avg_reward"]
             results.append(first)
-    out.print(_eval_table(results, presets, episodes, seconds, split_name(terrain_seed)))
-    if json_out is not None:
-        fileio.write_json(json_out, results)
-        out.print(f"wrote {json_out}")
+    return results
 
 
 def _eval_table(results: list[dict], presets: list[str], episodes: int, seconds: float,
@@ -357,6 +418,7 @@ def inject(
     seed: Annotated[int, typer.Option(help="Seed of the new branch's random init.", min=0,
                                       max=L.SEED_MAX)] = 0,
     force: OverwriteOpt = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """Input injection: a policy that also reads new features and computes the same function."""
     from . import fileio
@@ -368,6 +430,9 @@ def inject(
     with fileio.output_lock(output, command_line()):
         m, manifest = inject_file(policy, output, _csv(features), init=init.value, seed=seed,
                                   command=command_line())
+    if json_out:
+        _print_json(_written(output, m, parent_sha256=manifest["sha256"]))
+        return
     out.print(f"wrote {output}  (reads {', '.join(m['network']['features'])}; parent "
               f"{manifest['sha256'][:12]}, sha256 {m['sha256'][:12]})")
 
@@ -410,6 +475,7 @@ def distill(
     force: ForceOpt = False,
     eval_episodes: EvalEpisodesOpt = 5,
     tensorboard: TensorBoardOpt = None,
+    json_out: JsonOpt = False,
 ) -> None:
     """Multi-task DAgger distillation of task experts into one student policy."""
     from .cli_args import command_line, parse_set
@@ -421,7 +487,7 @@ def distill(
         init=init, settings=parse_set(set_), experts=exp, eval_episodes=eval_episodes,
         command=command_line(), tensorboard=tensorboard,
     )
-    _run_training(cfg, resume, force, f"distill {','.join(t for t, _ in exp)}")
+    _run_training(cfg, resume, force, f"distill {','.join(t for t, _ in exp)}", json_out)
 
 
 def _resolve_policy(ref: Path, runs: Path) -> Path:
@@ -471,19 +537,31 @@ def _overrides(budget: Optional[str], sets: Optional[list[str]]) -> list:
 def validate(
     curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
     runs_dir: RunsOpt = RUNS_DIR,
+    json_out: JsonOpt = False,
 ) -> None:
     """Validate a curriculum (schema, references, features, cycles) without running it."""
     from .runner.execute import prepare
 
-    cur, runs = prepare(curriculum, runs_dir, None, Path("."), reuse=False)
-    for r in runs:  # a missing input file (learn.from: a.pt) is the file's problem too
-        for p in r.planned:
-            if p.status == "blocked":
-                raise PlaidError(f"{p.step.where}: step {p.step.id!r} cannot run: "
-                                 f"{p.detail or p.reason}")
-    n = len(runs[0].planned) if runs else 0
-    out.print(f"{curriculum}: valid — curriculum {cur.name!r}, {n} steps, "
-              f"seeds {[r.seed for r in runs]}")
+    result = {"file": str(curriculum), "ok": False, "curriculum": None, "steps": [],
+              "seeds": [], "error": None}
+    try:
+        cur, runs = prepare(curriculum, runs_dir, None, Path("."), reuse=False)
+        for r in runs:  # a missing input file (learn.from: a.pt) is the file's problem too
+            for p in r.planned:
+                if p.status == "blocked":
+                    raise PlaidError(f"{p.step.where}: step {p.step.id!r} cannot run: "
+                                     f"{p.detail or p.reason}")
+    except PlaidError as e:  # the message goes to stderr too, and the exit code is 2
+        if json_out:
+            _print_json({**result, "error": str(e)})
+        raise
+    result.update(ok=True, curriculum=cur.name, seeds=[r.seed for r in runs],
+                  steps=[p.step.id for p in runs[0].planned] if runs else [])
+    if json_out:
+        _print_json(result)
+        return
+    out.print(f"{curriculum}: valid — curriculum {cur.name!r}, {len(result['steps'])} steps, "
+              f"seeds {result['seeds']}")
 
 
 @app.command()
@@ -492,6 +570,7 @@ def plan(
     fmt: Annotated[PlanFormat, typer.Option(
         "--format", help="A table, or the step graph as Mermaid or Graphviz dot.")
     ] = PlanFormat.text,
+    json_out: JsonOpt = False,
     seed: Annotated[Optional[list[int]], typer.Option(help="Only these seeds.", min=0,
                                                       max=L.SEED_MAX)] = None,
     runs_dir: RunsOpt = RUNS_DIR,
@@ -504,31 +583,51 @@ def plan(
     from .curriculum import dot, mermaid
     from .runner.execute import prepare
 
-    _, runs = prepare(curriculum, runs_dir, seed or None, Path("."),
-                      overrides=_overrides(budget, set_), reuse=not no_reuse, only=only)
-    for r in runs:
+    if json_out and fmt is not PlanFormat.text:
+        raise PlaidError(f"--json gives the plan's table as JSON; with --format {fmt} leave "
+                         "--json out")
+    cur, runs = prepare(curriculum, runs_dir, seed or None, Path("."),
+                        overrides=_overrides(budget, set_), reuse=not no_reuse, only=only)
+    if json_out:
+        _print_json(_plan_rows(cur.name, runs))
+        return
+    for r, row in zip(runs, _plan_rows(cur.name, runs)):
         if fmt is PlanFormat.mermaid:
             out.print(mermaid(r.planned), markup=False, highlight=False)
-            continue
-        if fmt is PlanFormat.dot:
+        elif fmt is PlanFormat.dot:
             out.print(dot(r.planned), markup=False, highlight=False)
-            continue
-        table = Table(title=f"plan of {curriculum} (seed {r.seed}) in {r.store.dir}")
-        for col in ("step", "kind", "inputs", "budget", "will", "why"):
-            table.add_column(col)
-        for p in r.planned:
-            inputs = ", ".join(list(p.step.parents) + list(p.step.inputs)) or "scratch"
-            samples = p.step.params.get("samples")
-            table.add_row(p.step.id, p.step.kind, inputs,
-                          f"{samples:,}" if samples else "-",
-                          "[cyan]reuse[/]" if p.reason == "reused" else
-                          "[cyan]restore[/]" if p.reason == "restored" else
-                          "[cyan]recover[/]" if p.reason == "recovered" else (
-                              "[green]run[/]" if p.runs else ("[red]blocked[/]"
-                                                            if p.status == "blocked" else "skip")),
-                          p.detail if p.reason == "reused" else
-                          p.reason + (f" ({p.detail})" if p.detail else ""))
-        out.print(table)
+        else:
+            out.print(_plan_table(curriculum, row))
+
+
+def _plan_rows(name: str, runs: list) -> list[dict]:
+    """``plan --json``: per seed, its run directory and each step's plan."""
+    return [{"curriculum": name, "seed": r.seed, "dir": str(r.store.dir), "steps": [
+        {"id": p.step.id, "kind": p.step.kind, "inputs": [*p.step.parents, *p.step.inputs],
+         "samples": p.step.params.get("samples"), "status": p.status, "reason": p.reason,
+         "detail": p.detail, "fingerprint": p.fingerprint} for p in r.planned]}
+        for r in runs]
+
+
+#: the plan table's "will" for the steps that run without training
+_WILL = {"reused": "[cyan]reuse[/]", "restored": "[cyan]restore[/]",
+         "recovered": "[cyan]recover[/]"}
+
+
+def _plan_table(curriculum: Path, run: dict) -> Table:
+    """One seed's plan (a row of :func:`_plan_rows`) as ``plaid plan``'s table."""
+    table = Table(title=f"plan of {curriculum} (seed {run['seed']}) in {run['dir']}")
+    for col in ("step", "kind", "inputs", "budget", "will", "why"):
+        table.add_column(col)
+    for s in run["steps"]:
+        will = _WILL.get(s["reason"]) or ("[green]run[/]" if s["status"] == "run" else
+                                          "[red]blocked[/]" if s["status"] == "blocked" else
+                                          "skip")
+        why = s["detail"] if s["reason"] == "reused" else (
+            s["reason"] + (f" ({s['detail']})" if s["detail"] else ""))
+        table.add_row(s["id"], s["kind"], ", ".join(s["inputs"]) or "scratch",
+                      f"{s['samples']:,}" if s["samples"] else "-", will, why)
+    return table
 
 
 QuietOpt = Annotated[bool, typer.Option(
@@ -539,7 +638,9 @@ RunTensorBoardOpt = Annotated[Optional[Path], typer.Option(
          "DIR/<curriculum>/<seed>/<step> (default: the file's defaults.tensorboard).")]
 ExecutorOpt = Annotated[Executor, typer.Option(
     help="local: this machine (--jobs processes); ray: one Ray task per step, on a "
-         "local Ray instance or the cluster at --address (pip install \"plaid-cli[ray]\").")]
+         "local Ray instance or the cluster at --address (pip install "
+         # \\[: a bracket, not rich markup (which would drop "[ray]")
+         '"plaid-cli\\[ray]").')]
 AddressOpt = Annotated[Optional[str], typer.Option(
     help="--executor ray: the cluster to join (auto, or HOST:PORT of its head); "
          "default: start a local Ray instance.")]
@@ -586,6 +687,7 @@ def run(
     set_: SetOpt = None,
     no_reuse: NoReuseOpt = False,
     quiet: QuietOpt = False,
+    json_out: JsonOpt = False,
     tensorboard: RunTensorBoardOpt = None,
     executor: ExecutorOpt = Executor.local,
     address: AddressOpt = None,
@@ -596,9 +698,9 @@ def run(
     """Run a curriculum: cached steps are skipped, interrupted ones resume."""
     import time as _time
 
+    from .cli_args import command_line
     from .curriculum import load_curriculum
     from .learn import tblog
-    from .cli_args import command_line
     from .runner.execute import run_curriculum
     from .ui import RunProgress
 
@@ -611,19 +713,42 @@ def run(
     ray_options = _ray_options(executor, jobs, address, step_cpus, work_dir)
     if tensorboard is None:
         tensorboard = load_curriculum(curriculum).defaults.tensorboard
-    with tblog.exported(tensorboard), RunProgress(err, log=out, quiet=quiet) as progress:
+    with (_stdout_to_stderr(json_out), tblog.exported(tensorboard),  # --json: all to stderr
+          RunProgress(err, log=out, quiet=quiet) as progress):
         runs = run_curriculum(curriculum, runs_dir, seeds=seed, jobs=jobs,
                               checkpoint_every_s=checkpoint_every, on_event=progress.handle,
                               overrides=overrides, reuse=not no_reuse,
                               command=command_line(), executor=executor.value,
                               ray_options=ray_options, only=only)
-    out.print(f"done in {_time.monotonic() - t0:.0f} s: "
-              + ", ".join(str(r.store.dir) for r in runs))
-    if report_dir is not None:
-        from .report import make_report
+    wall_s = _time.monotonic() - t0
+    with _stdout_to_stderr(json_out):
+        out.print(f"done in {wall_s:.0f} s: " + ", ".join(str(r.store.dir) for r in runs))
+        md = _run_report(runs, report_dir)
+    if json_out:
+        _print_json({"runs": [_final_status(r) for r in runs], "wall_s": round(wall_s, 1),
+                     "report": None if md is None else str(md)})
 
-        md = make_report([r.store.dir for r in runs], report_dir)
-        out.print(f"wrote {md}")
+
+def _run_report(runs: list, report_dir: Optional[Path]) -> Optional[Path]:
+    """``plaid run --report DIR``: the report of the runs, or None without --report."""
+    if report_dir is None:
+        return None
+    from .report import make_report
+
+    md = make_report([r.store.dir for r in runs], report_dir)
+    out.print(f"wrote {md}")
+    return md
+
+
+def _final_status(run) -> dict:
+    """``plaid run --json``: a run directory after the run, as ``plaid status --json`` shows
+    it; the steps that ran this time read done, those ``--only`` left out as planned."""
+    from dataclasses import replace
+
+    from .runner.status import run_status
+
+    return run_status(run.store.dir, [replace(p, reason="cached") if p.runs else p
+                                      for p in run.planned])
 
 
 @app.command()
@@ -633,17 +758,15 @@ def status(
     runs_dir: RunsOpt = RUNS_DIR,
     budget: BudgetOpt = None,
     set_: SetOpt = None,
-    json_out: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """Which steps are done, running (by whom), interrupted or pending; samples, wall time,
     evaluation."""
-    import json
-
     from .runner.status import status as run_status
 
     rows = run_status(target, runs_dir, _overrides(budget, set_) or None)
     if json_out:
-        out.print_json(json.dumps(rows))
+        _print_json(rows)
         return
     for r in rows:
         h = r["holder"]
@@ -680,12 +803,14 @@ def prune(
         "--step", help="Only this step's kept versions (repeatable).")] = None,
     dry_run: Annotated[bool, typer.Option(
         "--dry-run", help="Say what would be removed; remove nothing.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """Remove the kept versions of steps (finished results of other settings); the current
     version of every step is never removed."""
     from .cli_args import command_line
     from .runner.store import RunStore
 
+    done = []
     for d in run_dirs:
         if not (d / "index.json").is_file():
             raise PlaidError(f"{d} is not a run directory (no index.json); give "
@@ -695,9 +820,13 @@ def prune(
             gone = store.prune(step, dry_run=dry_run)
         finally:
             store.unlock()
-        verb = "would remove" if dry_run else "removed"
-        out.print(f"{d}: {verb} {len(gone)} kept version{'s' * (len(gone) != 1)}"
-                  + "".join(f"\n  {g}" for g in gone))
+        done.append({"dir": str(d), "dry_run": dry_run, "removed": [str(g) for g in gone]})
+        if not json_out:
+            verb = "would remove" if dry_run else "removed"
+            out.print(f"{d}: {verb} {len(gone)} kept version{'s' * (len(gone) != 1)}"
+                      + "".join(f"\n  {g}" for g in gone))
+    if json_out:
+        _print_json(done)
 
 
 @app.command()
@@ -733,42 +862,83 @@ def report(
 @models_app.command("list")
 def models_list(
     folder: Annotated[Path, typer.Argument(help="Folder to search (recursively).")] = RUNS_DIR,
+    json_out: JsonOpt = False,
 ) -> None:
     """List the policy files under a folder: hash, tasks, features, learner, samples."""
     from .errors import ArtifactError
     from .policy import artifact
 
+    rows = []
+    for f in sorted(folder.rglob("*.pt")):
+        try:
+            rows.append(_policy_row(f, artifact.read_manifest(f)))
+        except ArtifactError as e:
+            rows.append({"file": str(f), "error": str(e)})
+    if json_out:
+        _print_json(rows)
+        return
     table = Table(title=f"policies under {folder}")
     for col in ("file", "sha256", "tasks", "features", "learner", "samples"):
         table.add_column(col)
-    for f in sorted(folder.rglob("*.pt")):
-        try:
-            m = artifact.read_manifest(f)
-        except ArtifactError as e:
-            table.add_row(str(f), "[red]unreadable[/]", str(e)[:60], "", "", "")
-            continue
-        table.add_row(str(f), m["sha256"][:12], ",".join(m["tasks"]),
-                      ",".join(m["network"]["features"]), str(m["learner"]), f"{m['samples']:,}")
+    for r in rows:
+        if "error" in r:
+            table.add_row(r["file"], "[red]unreadable[/]", r["error"][:60], "", "", "")
+        else:
+            table.add_row(r["file"], r["sha256"][:12], ",".join(r["tasks"]),
+                          ",".join(r["features"]), str(r["learner"]), f"{r['samples']:,}")
     out.print(table)
 
 
 @models_app.command("show")
 def models_show(
     path: Annotated[Path, typer.Argument(help="A policy or checkpoint file.")],
-    json_out: Annotated[bool, typer.Option("--json", help="Print the manifest as JSON.")] = False,
+    json_out: JsonOpt = False,
 ) -> None:
     """Print a policy file's manifest (after checking its format and content hash)."""
-    import json
-
     from .policy import artifact
 
     manifest = artifact.read_manifest(path)
     if json_out:
-        out.print_json(json.dumps(manifest))
+        _print_json(manifest)
     else:
         from .ui import manifest_table
 
         out.print(manifest_table(manifest, path))
+
+
+def _help_text(doc: Optional[str]) -> str:
+    """A command's docstring as its help: each paragraph on one line, brackets as text.
+    (Rich keeps a docstring's line breaks in the list of commands, breaking sentences in
+    the middle, and reads ``[word]`` as markup.)"""
+    paragraphs = inspect.cleandoc(doc or "").split("\n\n")
+    return "\n\n".join(escape(" ".join(p.split())) for p in paragraphs)
+
+
+def _no_bool_metavar() -> None:
+    """On/off flags show no ``<bool>`` type in --help, as in typer's plain help (its rich
+    help gives every option one). Only where typer's options have ``display_type_rich``."""
+    from typer.core import TyperOption
+
+    label = getattr(TyperOption, "display_type_rich", None)
+    if label is None or getattr(label, "plaid_flags", False):
+        return
+
+    def display_type_rich(self, ctx):
+        return None if self.is_flag else label(self, ctx)
+
+    display_type_rich.plaid_flags = True
+    TyperOption.display_type_rich = display_type_rich
+
+
+def _finish_help(*apps: typer.Typer) -> None:
+    """Every command's help from its docstring (:func:`_help_text`); flags without a type."""
+    for a in apps:
+        for info in a.registered_commands:
+            info.help = _help_text(info.callback.__doc__)
+    _no_bool_metavar()
+
+
+_finish_help(app, env_app, models_app)  # after the last command above
 
 
 def _expand_nargs(argv: list[str], flag: str) -> list[str]:
@@ -815,9 +985,7 @@ def main() -> None:
     try:
         _refuse_train_distill(sys.argv[1:])
         app(args=_expand_nargs(sys.argv[1:], "--experts"))
-    except PlaidError as exc:
-        from rich.markup import escape  # a message's own brackets are text, not markup
-
+    except PlaidError as exc:  # escape: a message's own brackets are text, not markup
         err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)
     except Exception as exc:

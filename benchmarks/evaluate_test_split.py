@@ -134,8 +134,15 @@ def main(argv: list[str] | None = None) -> dict:
 
     torch.set_num_threads(1)
     results = Results(args.out)
-    results.data["command"] = "python " + " ".join(
+    command = "python " + " ".join(
         ["benchmarks/evaluate_test_split.py", *(argv if argv is not None else sys.argv[1:])])
+    # every invocation that added to the file, in order (a later one may add phases)
+    commands = results.data.setdefault("commands", [])
+    old = results.data.pop("command", None)  # files of the first version kept one
+    if old is not None and old not in commands:
+        commands.insert(0, old)
+    if command not in commands:
+        commands.append(command)
     stores = {}
     for d in args.runs:
         store = RunStore(d)

@@ -47,8 +47,10 @@ def tables(data: dict) -> str:
         by[method][seed] = {"run": run, **entries}
     some = next(iter(next(iter(by.values())).values()))
     short = next((k.split("/")[2] for k in some if k.startswith("final/flat/")), "20s")
+    made = data.get("commands") or [data.get("command", "?")]
     out = [f"Test split (terrain seeds from {data['seed']:,}), evaluation only: no policy, "
-           "default or setting was chosen on it. Made by `" + data.get("command", "?") + "`.",
+           "default or setting was chosen on it. Made by " + "; then ".join(
+               f"`{c}`" for c in made) + ".",
            "", f"### Final policy, {short} episodes (mean over seeds ± std over seeds)", "",
            "| method (seeds) | " + " | ".join(TASKS) + " | average | validation average "
            "(10 x 20 s) | falls per seed |", "|---" * (len(TASKS) + 4) + "|"]

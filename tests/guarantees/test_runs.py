@@ -222,3 +222,19 @@ def test_prune_never_removes_anything_outside_versions(tmp_path, tiny_run):
         store.unlock()
     assert sorted(p.name for p in run.iterdir()) == before
     assert "versions" not in json.loads((run / "index.json").read_text())
+
+
+def test_a_step_retrained_because_its_parent_was_keeps_its_finished_version(plaid, tmp_path,
+                                                                          tiny_run):
+    cur, run = tiny_run
+    before = read_index(run)["both"]
+    sha = _sha(run / "both.pt")
+    (run / "flat.pt").unlink()  # flat retrains (same settings), so every step after it does
+    plaid("run", cur, "--runs", "runs", "-q", cwd=tmp_path)
+    key = f"{before['fingerprint']}@{sha[:12]}"
+    kept = run / "versions" / "both" / f"{before['fingerprint'][:16]}-{sha[:12]}" / "both.pt"
+    assert kept.is_file() and _sha(kept) == sha
+    st = json.loads(plaid("status", run, "--json", cwd=tmp_path).stdout)[0]
+    assert any(v["step"] == "both" and v["fingerprint"] == key and v["state"].startswith("kept")
+               for v in st["versions"]), st["versions"]
+    assert _plan(plaid, cur, cwd=tmp_path).count("cached") == 5  # the new ones are current

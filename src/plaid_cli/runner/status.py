@@ -93,7 +93,9 @@ def run_status(run_dir: Path, planned: list | None = None) -> dict[str, Any]:
             kept.append({"step": sid, "fingerprint": fp, "finished": rec.get("finished"),
                          "samples": rec.get("samples"), "wall_time_s": rec.get("wall_time_s"),
                          "evaluation": _evaluation(rec), "artifact": rec.get("artifact"),
-                         "state": "kept" if problem is None else f"kept ({problem})"})
+                         "state": ("kept" if problem is None else f"kept ({problem})")
+                         + (" (replaced by a retrain with the same settings)" if "@" in fp
+                            else "")})
     return {"dir": str(store.dir), "holder": holder, "steps": rows, "versions": kept,
             "curriculum": store.meta.get("curriculum"), "seed": store.meta.get("seed")}
 

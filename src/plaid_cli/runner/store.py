@@ -21,8 +21,10 @@ lives in its run directory), their fingerprints untouched.
 (other settings, ``--budget``, ``--set``), its finished version (artifact, metrics and
 record) first moves to ``versions/<step>/<fingerprint[:16]>/`` and into the index's
 ``versions``; running the earlier settings again finds that version (``restored``: its
-files move back, verified by sha256, nothing is retrained). ``plaid prune`` removes kept
-versions, never the current one.
+files move back, verified by sha256, nothing is retrained). A step that reruns with its
+own fingerprint (a parent was retrained, its artifact having gone) keeps its finished
+version too, as ``<fingerprint>@<sha256[:12]>`` (listed, never restored by fingerprint).
+``plaid prune`` removes kept versions, never the current one.
 
 A step is marked started before it runs and finished only after its artifact was renamed
 into place; a finished step counts as cached only while its artifact is there and hashes
@@ -203,8 +205,12 @@ class RunStore:
         kept first (see :meth:`keep`)."""
         sid = p.step.id
         old = self.records.get(sid)
-        if old and old.get("finished") and old.get("fingerprint") != p.fingerprint:
-            self.keep(sid)
+        if old and old.get("finished"):
+            if old.get("fingerprint") != p.fingerprint:
+                self.keep(sid)
+            else:  # the same settings, retrained because a parent was: kept too, under
+                # its own bytes' name (never restored by fingerprint, listed and prunable)
+                self.keep(sid, same_settings=True)
         self.records[sid] = {
             "kind": p.step.kind, "fingerprint": p.fingerprint,
             "params_fingerprint": p.params_fingerprint,
@@ -291,9 +297,12 @@ class RunStore:
             return None
         return rec
 
-    def keep(self, step_id: str) -> Path | None:
+    def keep(self, step_id: str, same_settings: bool = False) -> Path | None:
         """Move the step's finished version (artifact, metrics, record) aside into
         ``versions/<step>/<fingerprint[:16]>/``; None if there was nothing intact to keep.
+        ``same_settings``: the step reruns with its fingerprint (a parent was retrained),
+        so the version is kept as ``<fingerprint>@<sha256[:12]>`` in
+        ``versions/<step>/<fingerprint[:16]>-<sha256[:12]>/``, apart from the new one.
 
         Crash-safe in this order: the index first names the version at its new place,
         then the files move (metrics first, the artifact last); a kill in between leaves
@@ -303,10 +312,14 @@ class RunStore:
             return None
         fp = str(rec.get("fingerprint"))
         src = self.artifact_file(step_id)
-        dest = self.dir / VERSIONS / step_id / fp[:16]
+        key, folder = fp, fp[:16]
+        if same_settings:
+            sha = str(rec.get("artifact_sha256") or file_sha256(src) or "")[:12]
+            key, folder = f"{fp}@{sha}", f"{fp[:16]}-{sha}"
+        dest = self.dir / VERSIONS / step_id / folder
         fileio.ensure_folder(dest)
-        kept = dict(rec, artifact=f"{VERSIONS}/{step_id}/{fp[:16]}/{src.name}")
-        self.versions.setdefault(step_id, {})[fp] = kept
+        kept = dict(rec, artifact=f"{VERSIONS}/{step_id}/{folder}/{src.name}")
+        self.versions.setdefault(step_id, {})[key] = kept
         self.save()
         self._move([*_side_files(src), src], dest)
         return dest / src.name

@@ -104,8 +104,8 @@ def test_a_format_1_index_is_migrated_on_read(tmp_path, tiny_run):
     _, run = tiny_run
     data = json.loads((run / "index.json").read_text())
     data["format"] = 1
-    for sid, rec in data["steps"].items():  # as format 1 wrote them: from the start dir
-        rec["artifact"] = f"somewhere/else/{rec['artifact']}"
+    for sid, rec in data["steps"].items():  # as format 1 wrote them: where the run was
+        rec["artifact"] = str(run / rec["artifact"])  # made, which still exists
     moved = tmp_path / "moved" / "tiny" / "0"
     shutil.copytree(run, moved)
     (moved / "index.json").write_text(json.dumps(data))

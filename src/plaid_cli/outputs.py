@@ -40,9 +40,13 @@ def plain_name(name: str, what: str) -> str:
     return name
 
 
-def _same(a: Path, b: Path) -> bool:
+def same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (also through links and ``..``)."""
+    a, b = Path(a), Path(b)
     try:
-        return a.exists() and b.exists() and os.path.samefile(a, b)
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+        return a.resolve() == b.resolve()
     except OSError:
         return False
 
@@ -53,7 +57,7 @@ def check_output(path: Path, inputs: Iterable[Path] = (), force: bool = False,
     file (unless ``force``); make sure its folder can be made. Returns ``path``."""
     path = Path(path)
     for src in inputs:
-        if _same(path, Path(src)) or Path(src).resolve() == path.resolve():
+        if same_file(path, Path(src)):
             raise PlaidError(f"{flag} {path} is also an input of this command ({src}); "
                              "writing it would destroy that input. Give another output path.")
     if path.is_dir():

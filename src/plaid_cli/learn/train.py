@@ -42,6 +42,7 @@ import torch
 
 from .. import fileio
 from ..errors import ArtifactError, ConfigError, EnvironmentFault, PlaidError
+from ..outputs import same_file
 from ..policy import artifact
 from ..policy.networks import ActorCritic, NetworkSpec
 from ..sim.rewards import RewardConfig
@@ -358,7 +359,7 @@ class Trainer:
             raise PlaidError(f"-o {out} is a folder; give the path of a policy file (e.g. "
                              f"{out / 'policy.pt'})")
         for what, src in self.inputs():
-            if _same_file(out, src):
+            if same_file(out, src):
                 raise PlaidError(
                     f"-o {out} is also an input of this run ({what} {src}); writing it would "
                     "destroy that input, so it is refused even with --force; give another -o")
@@ -592,16 +593,6 @@ def train(
         trainer.setup(resume_it)
         trainer.loop(on_update)
         return trainer.finish()
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    """Whether two paths name one file (also through links and ``..``)."""
-    try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-        return a.resolve() == b.resolve()
-    except OSError:
-        return False
 
 
 def _describe(path: Path) -> str:

@@ -62,11 +62,6 @@ def now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """JSON written atomically (:func:`plaid_cli.fileio.write_json`)."""
-    fileio.write_json(path, data)
-
-
 def _bad_index(path: Path, why: str) -> PlaidError:
     return PlaidError(f"{path} is not a plaid run index ({why}); move it away to start this "
                       "run afresh (its finished artifacts will be rebuilt)")
@@ -198,7 +193,7 @@ class RunStore:
         data: dict[str, Any] = {"format": INDEX_FORMAT, **self.meta, "steps": self.records}
         if any(self.versions.values()):
             data["versions"] = {k: v for k, v in self.versions.items() if v}
-        write_json_atomic(self.index_path, data)
+        fileio.write_json(self.index_path, data)
 
     def started(self, p: PlannedStep) -> None:
         """Record that ``p`` starts; a finished version of it with another fingerprint is

@@ -18,7 +18,9 @@ import errno
 import json
 import os
 import re
+import signal
 import socket
+import threading
 import tempfile
 from contextlib import contextmanager
 from datetime import datetime, timezone
@@ -74,12 +76,50 @@ def ensure_folder(folder: Path, for_path: Path | None = None) -> None:
                     e) from None
 
 
+_DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM until the block ends, then deliver them as they came.
+
+    A write must not be cut in the middle: a KeyboardInterrupt raised inside a library's
+    writer callback (``torch.save`` calls the file's ``write`` from C++) comes out as a
+    RuntimeError, which would read as a failed disk (exit 4) instead of an interrupt
+    (exit 130). Off the main thread (where handlers cannot be set) it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = {}
+    try:
+        for sig in _DEFERRED_SIGNALS:
+            old[sig] = signal.signal(sig, lambda signum, frame: caught.append(signum))
+    except ValueError:  # an interpreter without signal support here
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        yield
+        return
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        for sig in dict.fromkeys(caught):
+            signal.raise_signal(sig)  # the restored handler: KeyboardInterrupt, Terminated...
+
+
 def atomic_write(path: Path | str, write: Callable[[BinaryIO], Any], mode: int = 0o644) -> None:
     """Write ``path`` atomically: ``write(f)`` fills a temporary binary file beside it,
     which is fsynced and renamed over ``path``. Any failure (an OSError, or a RuntimeError
     from a library's writer such as ``torch.save`` on a full disk) removes the temporary
-    file and raises an EnvironmentFault; the previous file stays as it was."""
-    path = Path(path)
+    file and raises an EnvironmentFault; the previous file stays as it was. Ctrl-C and
+    SIGTERM during the write are delivered when it has finished (:func:`signals_deferred`)."""
+    with signals_deferred():
+        _atomic_write(Path(path), write, mode)
+
+
+def _atomic_write(path: Path, write: Callable[[BinaryIO], Any], mode: int) -> None:
     ensure_folder(path.parent, path)
     tmp_name: str | None = None
     try:

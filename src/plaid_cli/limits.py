@@ -41,6 +41,9 @@ NUM_ENVS_MAX = 1024
 """Parallel simulations of one learner."""
 
 HORIZON_MAX = 100_000
+
+EPISODE_STEPS_MAX = 100_000
+"""Most actions in one training episode (``episode_steps``; 30 actions a second: ~55 min)."""
 """Env steps per env per update (PPO) or per iteration (distillation)."""
 
 ROLLOUT_SAMPLES_MAX = 2**20

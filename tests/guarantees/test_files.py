@@ -446,3 +446,45 @@ def test_progress_never_shows_a_negative_eta(capsys):
     err = capsys.readouterr().err
     assert "eta -" not in err and "2,048/1,024" not in err
     assert "eta 0 s" in err
+
+
+# ------------------------------------------------------------- interrupts during a write
+def test_ctrl_c_inside_torch_save_finishes_the_file_then_interrupts(tmp_path):
+    """A KeyboardInterrupt raised inside torch.save's write callback comes out of torch as
+    a RuntimeError, which used to read as a disk fault (exit 4 instead of 130, seen once in
+    CI). atomic_write holds the signal until the file is whole, then delivers it."""
+    target = tmp_path / "ckpt.pt"
+    state = {"w": torch.arange(200_000, dtype=torch.float32)}
+    calls = []
+
+    def write(f):
+        real = f.write
+
+        def write_and_interrupt(b):
+            calls.append(len(b))
+            if len(calls) == 2:
+                os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C half-way through the file
+            return real(b)
+        f.write = write_and_interrupt
+        torch.save(state, f)
+
+    with pytest.raises(KeyboardInterrupt):
+        fileio.atomic_write(target, write)
+    assert len(calls) > 2  # the writer went on after the signal
+    back = torch.load(target, weights_only=True)
+    assert torch.equal(back["w"], state["w"])
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(fileio.TEMP_SUFFIX)]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_signals_deferred_delivers_sigterm_to_the_handler_in_place(tmp_path):
+    got = []
+    old = signal.signal(signal.SIGTERM, lambda s, f: got.append(s))
+    try:
+        with fileio.signals_deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0)  # a bytecode boundary: the deferred handler runs here
+            assert got == []
+        assert got == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, old)

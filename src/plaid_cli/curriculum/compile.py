@@ -19,7 +19,7 @@ from typing import Any
 from ..errors import ConfigError
 from .fields import is_path_ref
 from .graph import DAG
-from .overrides import override_steps
+from .overrides import Override, override_steps
 from .schema import Curriculum, presets_of
 from .source import Locator, Site, did_you_mean
 from .specs import Scope, Step, ValidateSettings
@@ -83,6 +83,9 @@ def compile_curriculum(
     err = Locator.of(cur)
     tasks = cur.task_table()
     items = _explicit_steps(cur, tasks, err)
+    if cur.overrides:  # the file's own, before the command line's (which win)
+        items = override_steps(items, cur, _file_overrides(cur, err), setting_fields,
+                               validate_settings)
     if step_overrides:
         items = override_steps(items, cur, step_overrides, setting_fields, validate_settings)
     by_id = _index(items, err)
@@ -111,6 +114,16 @@ def compile_curriculum(
                 if t not in trained:
                     trained.append(t)
     return list(compiled.values())
+
+
+def _file_overrides(cur: Curriculum, err: Locator) -> dict[str, list[Override]]:
+    """The file's ``overrides:`` as per-step Overrides, each named by its file position."""
+    out: dict[str, list[Override]] = {}
+    for sid, keys in cur.overrides.items():
+        for k, v in keys.items():
+            where = err.src.where(("overrides", sid, k), key=True)
+            out.setdefault(sid, []).append(Override(f"{where}: overrides.{sid}.{k}", k, v, sid))
+    return out
 
 
 def _explicit_steps(cur: Curriculum, tasks: Mapping[str, dict],

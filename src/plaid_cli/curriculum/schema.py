@@ -78,6 +78,12 @@ class Defaults(Strict):
     distill_settings: dict[str, Any] = Field(
         default_factory=dict, description="DistillSettings for every distill step"
     )
+    transfer_settings: dict[str, Any] = Field(
+        default_factory=dict,
+        description="learner settings for every transfer (a learn step `from` a policy, "
+        "with the default learner), over `settings`; learn steps from scratch keep "
+        "`settings` alone (e.g. longer training episodes only where a skill is refined)",
+    )
     reward: Reward = "paper"
     reset_std: float | None = Field(
         None, gt=0, le=STD_MAX, description="every transfer (a learn step `from` a policy) resets "
@@ -125,6 +131,11 @@ class Curriculum(Strict):
     strategy: StrategyName | None = None
     order: TaskList | None = None
     start: Ref | None = Field(None, description="a .pt policy for the first task (strategies)")
+    overrides: dict[Annotated[str, Field(min_length=1)], dict[str, Any]] = Field(
+        default_factory=dict,
+        description="STEP: {KEY: VALUE} for the steps a `strategy:` expands into, as "
+        "`--set STEP.KEY=VALUE` would set them (budget, reward, learner, a setting...); "
+        "the command line's --set and --budget win over them")
 
     # Where each key is in the file and the raw document (set by the loader; used by the
     # compiler to report problems at their line).
@@ -162,6 +173,10 @@ class Curriculum(Strict):
             raise FormError(("strategy",), "give either `steps:` or `strategy:`, not both",
                             key=True)
         if self.strategy is None:
+            if self.overrides:
+                raise FormError(("overrides",), "`overrides:` changes the steps a "
+                                "`strategy:` expands into; explicit steps say it in the "
+                                "steps", key=True)
             for k in ("order", "start"):
                 if getattr(self, k) is not None:
                     raise FormError((k,), f"`{k}:` belongs to a `strategy:`; explicit steps "

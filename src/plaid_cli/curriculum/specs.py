@@ -129,8 +129,11 @@ class Scope:
             raise self.err.field(("defaults", "budget"), unknown_budget(b, self.presets))
         raise self.fail(f"{self.step.kind}.budget", unknown_budget(b, self.presets))
 
-    def settings(self, which: str, base: dict, own: dict | None) -> dict:
-        """``base`` updated by the step's ``own`` settings, checked as ``which``'s."""
+    def settings(self, which: str, base: dict, own: dict | None,
+                 base_key: str | None = None) -> dict:
+        """``base`` updated by the step's ``own`` settings, checked as ``which``'s; a bad
+        value that is not the step's own is reported at ``defaults.<base_key>``
+        (``settings`` or ``distill_settings`` by default)."""
         merged = {**base, **(own or {})}
         if self.validate_settings is not None:
             try:
@@ -138,7 +141,7 @@ class Scope:
             except ConfigError as exc:
                 if own:
                     raise self.fail(f"{self.step.kind}.settings", str(exc)) from None
-                key = "distill_settings" if which == "distill" else "settings"
+                key = base_key or ("distill_settings" if which == "distill" else "settings")
                 raise self.err.field(("defaults", key),
                                      f"(used by step {self.step.id!r}) {exc}") from None
         return merged
@@ -252,6 +255,11 @@ class LearnSpec(StepSpec):
         learner = self.learner or d.learner
         # defaults.settings are for defaults.learner: PPO keys would not fit PTD
         base = d.settings if learner == d.learner else {}
+        base_key = None
+        if self.from_ is not None and learner == d.learner and d.transfer_settings:
+            # a transfer: defaults.transfer_settings over defaults.settings (only when
+            # given, so curricula without it keep their steps' settings and fingerprints)
+            base, base_key = {**base, **d.transfer_settings}, "transfer_settings"
         feats = self._features(scope)
         names = self.task_names
         if self.network is not None and self.from_ is not None:
@@ -266,7 +274,7 @@ class LearnSpec(StepSpec):
             "tasks": [scope.task_def(t) for t in names],
             "from": None if self.from_ is None else ref_param(self.from_),
             "learner": learner,
-            "settings": scope.settings(learner, base, self.settings),
+            "settings": scope.settings(learner, base, self.settings, base_key),
             "reward": self.reward or d.reward,
             "samples": scope.budget(self.budget, "learn" if self.from_ is None else "transfer"),
             "features": list(feats) if feats is not None else None,

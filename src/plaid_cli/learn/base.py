@@ -17,7 +17,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationErr
 from pydantic_core import PydanticCustomError
 
 from ..errors import ConfigError
-from ..limits import HORIZON_MAX, NUM_ENVS_MAX, ROLLOUT_SAMPLES_MAX, THREADS_MAX
+from ..limits import EPISODE_STEPS_MAX, HORIZON_MAX, NUM_ENVS_MAX, ROLLOUT_SAMPLES_MAX, THREADS_MAX
 from ..policy.networks import ActorCritic
 from ..sim.vec import VecBiped
 from .rollout import EpisodeStats, Rollout
@@ -33,6 +33,10 @@ class LearnerSettings(BaseModel):
     num_envs: int = Field(32, ge=1, le=NUM_ENVS_MAX, description="parallel simulations")
     gamma: float = Field(0.95, gt=0, lt=1, description="discount (paper / original code)")
     update_threads: int = Field(2, ge=1, le=THREADS_MAX, description="torch threads for updates")
+    episode_steps: int = Field(
+        256, ge=1, le=EPISODE_STEPS_MAX,
+        description="training episode time limit in actions (30 a second; 256 = 8.5 s). An "
+        "episode cut by it is truncated, not terminated: its last value is bootstrapped")
 
 
 def _rollout_fits(horizon: int, info: ValidationInfo) -> int:

@@ -452,7 +452,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         torch.set_num_threads(1)
         self.env = VecBiped(s.num_envs, _split_tasks(self.specs, s.num_envs),
-                            reward=cfg.reward, seed=cfg.seed)
+                            reward=cfg.reward, seed=cfg.seed, max_steps=s.episode_steps)
         self.resumed = resume
         if resume:
             if self.resume_from is None:  # setup() called without check_files()

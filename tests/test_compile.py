@@ -24,7 +24,8 @@ from plaid_cli.curriculum import (
 from plaid_cli.curriculum.schema import BUILTIN_BUDGETS
 from plaid_cli.errors import ConfigError
 
-from curriculum_helpers import BASE, ROOT, SHIPPED, by_id, compile_text, error_of, line_of
+from curriculum_helpers import (BASE, ROOT, SHIPPED, by_id, compile_text, error_of, line_of,
+                                write)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -405,3 +406,92 @@ def test_mutations_give_config_errors_or_plans(tmp_path, doc):
     planned = plan(steps, MemoryStore(), root=tmp_path)
     assert len(planned) == len(steps) >= 1
     assert all(p.reason in ("missing", "blocked") for p in planned)
+
+
+def test_plaid_long_is_the_std_reset_recipe_with_long_transfers_and_more_gaps():
+    """curricula/plaid_long.yaml: the transfers (defaults.transfer_settings) and the
+    distillations carry episode_steps 3072, learn-gaps its own budget (overrides:); every
+    other parameter is plaid_reset_std.yaml's, and learn-flat/inject-terrain keep their
+    fingerprints (reused from the finished runs)."""
+    a = compile_curriculum(load_curriculum(ROOT / "curricula" / "plaid_reset_std.yaml"))
+    b = compile_curriculum(load_curriculum(ROOT / "curricula" / "plaid_long.yaml"))
+    assert [s.id for s in a] == [s.id for s in b]
+    for sa, sb in zip(a, b):
+        pa, pb = dict(sa.params), dict(sb.params)
+        long = sa.kind == "distill" or (sa.kind == "learn" and pa["from"] is not None)
+        if long:
+            assert pb["settings"].pop("episode_steps") == 3072
+        assert "episode_steps" not in pb.get("settings", {})
+        if sa.id == "learn-gaps":
+            assert (pa.pop("samples"), pb.pop("samples")) == (600_000, 1_200_000)
+        if sa.kind == "evaluate":
+            assert pb.pop("seconds") == 100 and pa.pop("seconds") == 20
+        assert pa == pb, sa.id
+    fa = {p.step.id: p.fingerprint for p in plan(a, MemoryStore(), root=ROOT)}
+    fb = {p.step.id: p.fingerprint for p in plan(b, MemoryStore(), root=ROOT)}
+    assert fa["learn-flat"] == fb["learn-flat"] and fa["inject-terrain"] == fb["inject-terrain"]
+
+
+TRANSFER_SETTINGS = """\
+version: 1
+name: t
+defaults:
+  budget: smoke
+  settings: {num_envs: 4, horizon: 32}
+  transfer_settings: {episode_steps: 1024, horizon: 64}
+strategy: plaid
+order: [flat, incline]
+"""
+
+
+def test_transfer_settings_go_over_settings_in_transfers_only(tmp_path):
+    s = by_id(compile_text(tmp_path, TRANSFER_SETTINGS))
+    assert s["learn-flat"].params["settings"] == {"num_envs": 4, "horizon": 32}
+    assert s["learn-incline"].params["settings"] == {"num_envs": 4, "horizon": 64,
+                                                     "episode_steps": 1024}
+    assert "episode_steps" not in s["distill-flat+incline"].params["settings"]
+    # a step with another learner does not take the default learner's transfer settings
+    other = TRANSFER_SETTINGS + "overrides:\n  learn-incline: {learner: ptd}\n"
+    assert "episode_steps" not in by_id(compile_text(tmp_path, other))[
+        "learn-incline"].params["settings"]
+
+
+def test_bad_transfer_setting_is_reported_at_its_line(tmp_path):
+    from plaid_cli.learn.registry import validate_settings  # the runner's real check
+    text = TRANSFER_SETTINGS.replace("episode_steps: 1024", "episode_steps: 0")
+    msg = error_of(tmp_path, text, validate_settings=validate_settings)
+    assert f":{line_of(text, 'transfer_settings')}:" in msg
+    assert "transfer_settings" in msg and "episode_steps" in msg and "learn-incline" in msg
+
+
+def test_file_overrides_set_expanded_steps_and_the_command_line_wins(tmp_path):
+    text = TRANSFER_SETTINGS + "overrides:\n  learn-incline: {budget: 5000, gamma: 0.9}\n"
+    s = by_id(compile_text(tmp_path, text))
+    assert s["learn-incline"].params["samples"] == 5000
+    assert s["learn-incline"].params["settings"]["gamma"] == 0.9
+    assert s["distill-flat+incline"].params["samples"] == BUILTIN_BUDGETS["smoke"]["distill"]
+    from plaid_cli.curriculum.overrides import parse_overrides, apply_overrides
+    cur = load_curriculum(write(tmp_path, text))
+    cur, per_step = apply_overrides(cur, parse_overrides(["learn-incline.budget=7000"]))
+    s = by_id(compile_curriculum(cur, step_overrides=per_step))
+    assert s["learn-incline"].params["samples"] == 7000
+    assert s["learn-incline"].params["settings"]["gamma"] == 0.9
+
+
+@pytest.mark.parametrize("entry, words", [
+    ("learn-inclin: {budget: 5000}", ["unknown step 'learn-inclin'", "learn-incline"]),
+    ("eval: {budget: 5000}", ["evaluate step", "its keys are"]),
+])
+def test_bad_file_override_names_its_line(tmp_path, entry, words):
+    text = TRANSFER_SETTINGS + f"overrides:\n  {entry}\n"
+    msg = error_of(tmp_path, text)
+    assert f":{line_of(text, entry.split(':')[0] + ':')}:" in msg
+    for w in words:
+        assert w in msg, msg
+
+
+def test_overrides_belong_to_a_strategy(tmp_path):
+    text = BASE.replace("version: 1\n", "version: 1\nname: b\n") + \
+        "overrides:\n  incline: {budget: 5000}\n"
+    msg = error_of(tmp_path, text)
+    assert "strategy" in msg and f":{line_of(text, 'overrides:')}:" in msg

@@ -8,6 +8,8 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
+
 import pytest
 import torch
 from curriculum_helpers import BASE, ROOT, by_id, compile_text, error_of, line_of
@@ -229,3 +231,27 @@ steps:
     assert abs(float(incline.std().detach().mean()) - 0.2) < 0.05
     assert abs(float(flat.std().detach().mean()) - 0.5) < 0.1
     assert math.isclose(flat.spec.init_std, 0.5)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ptd"])
+def test_episode_steps_is_the_training_episodes_time_limit(tmp_path, algo):
+    """episode_steps reaches the env: with 8-action episodes every env is cut at its 8th
+    action (truncated, not a fall), and the setting is recorded in the manifest."""
+    settings = dict(TINY) if algo == "ppo" else {"num_envs": 4}
+    settings["episode_steps"] = 8
+    t = Trainer(TrainConfig(out=tmp_path / f"{algo}.pt", tasks=["flat"], samples=128, seed=0,
+                            algo=algo, settings=settings, eval_episodes=0))
+    t.setup(t.check_files(resume=False, force=True))
+    env = t.env
+    assert env.max_steps == 8
+    env.reset_all(seed=0)
+    a = np.zeros((env.num_envs, env.act_dim), dtype=np.float32)
+    cut = []
+    for _ in range(8):
+        r = env.step(a)
+        cut.append(bool(r.truncated.all()))
+    assert cut == [False] * 7 + [True]
+    env.close()
+    m = train(TrainConfig(out=tmp_path / f"{algo}2.pt", tasks=["flat"], samples=128, seed=0,
+                          algo=algo, settings=settings, eval_episodes=0))
+    assert m["settings"]["episode_steps"] == 8

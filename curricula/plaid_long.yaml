@@ -1,27 +1,17 @@
-# Candidate recipe (issue 24): curricula/plaid_reset_std.yaml, with transfers and
-# distillations trained on 3,072-action episodes (102 s) and gaps given twice the
-# transfer budget. Both changes come from single-seed probes on the validation split
-# (stop 31's notes, repeated in CHANGELOG.md):
+# Candidate recipe (issue 24): curricula/plaid_reset_std.yaml with transfers and
+# distillations trained on 3,072-action episodes (102 s; base/long_transfers.yaml) and
+# gaps given twice the transfer budget. Both changes come from single-seed probes on the
+# validation split:
 # - the recipe's experts fall over 100 s because they never trained past 8.5 s: its steps
 #   expert fell in 20 of 20 100-s episodes; fine-tuned for 600k samples on 1,024-action
 #   episodes 12 of 20, on 256-action episodes (the control) still 20 of 20;
 # - its gaps expert is under-trained: 600k more samples took it from 8 to 1 fall in 50.
-# learn-flat (from scratch) keeps 256-action episodes: it is the recipe's own step and is
-# reused from earlier runs with the same fingerprint.
-version: 1
+# learn-flat and inject-terrain are the recipe's own steps, reused from earlier runs.
+extends: base/long_transfers.yaml
 name: plaid_long
 description: >-
   PLAID with every transfer's std reset to 0.2, transfers and distillations on 102 s
   training episodes, and gaps learned with 1.2M samples; otherwise curricula/plaid_reset_std.yaml.
-defaults:
-  learner: ppo
-  reward: paper
-  budget: hour          # 600k from scratch, 600k per transfer, 250k per distillation
-  reset_std: 0.2        # every transfer starts exploring at a fresh network's std
-  transfer_settings: {episode_steps: 3072}
-  distill_settings: {episode_steps: 3072}
-  seeds: [0]
-  eval: {episodes: 10, seconds: 100}   # the paper's evaluation length (validation split)
 strategy: plaid
 order: [flat, incline, steps, slopes, gaps]
 overrides:

@@ -495,3 +495,24 @@ def test_overrides_belong_to_a_strategy(tmp_path):
         "overrides:\n  incline: {budget: 5000}\n"
     msg = error_of(tmp_path, text)
     assert "strategy" in msg and f":{line_of(text, 'overrides:')}:" in msg
+
+
+@pytest.mark.parametrize("method", ["plaid", "multitasker", "parallel", "tl_only",
+                                    "tl_only_distill"])
+def test_the_paper_protocol_files_compile_to_the_paper_protocol(method):
+    """curricula/paper/*.yaml: every learn step is PTD at the paper's constant exploration
+    std, the terrainrl reward everywhere, every fresh network outputs the action itself,
+    the final evaluation runs 100 s episodes; the strategy is the method's."""
+    cur = load_curriculum(ROOT / "curricula" / "paper" / f"{method}.yaml")
+    assert cur.name == f"paper_{method}" and cur.strategy == method
+    steps = compile_curriculum(cur)
+    learns = [s for s in steps if s.kind == "learn"]
+    assert learns
+    for s in learns:
+        assert s.params["learner"] == "ptd" and s.params["settings"]["noise_std"] == 0.2
+        if s.params["from"] is None:
+            assert s.params["network"] == {"action_prior": "none"}
+    for s in steps:
+        if s.kind in ("learn", "distill"):
+            assert s.params["reward"] == "terrainrl"
+    assert steps[-1].params["seconds"] == 100

@@ -533,9 +533,30 @@ def _overrides(budget: Optional[str], sets: Optional[list[str]]) -> list:
     return parse_overrides(sets, budget)
 
 
+CurriculumArg = Annotated[Path, typer.Argument(
+    help="A curriculum YAML file, or a built-in curriculum's name (e.g. quickstart, plaid).")]
+
+
+def _curriculum_file(arg: Path) -> Path:
+    """The curriculum file ``arg`` names (a path, or a built-in curriculum's name). For a
+    built-in one, its shipped input policies missing from the working directory are
+    written there first (``models/flat.pt`` for quickstart), with a notice on stderr."""
+    from . import shipped
+
+    path, builtin = shipped.curriculum_path(arg)
+    if builtin:
+        from .curriculum import compile_curriculum, load_curriculum
+
+        inputs = [Path(ref) for s in compile_curriculum(load_curriculum(path))
+                  for ref in s.inputs]
+        shipped.provide_inputs(list(dict.fromkeys(inputs)), Path("."),
+                               notice=lambda m: err.print(escape(m), highlight=False))
+    return path
+
+
 @app.command()
 def validate(
-    curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
+    curriculum: CurriculumArg,
     runs_dir: RunsOpt = RUNS_DIR,
     json_out: JsonOpt = False,
 ) -> None:
@@ -545,6 +566,8 @@ def validate(
     result = {"file": str(curriculum), "ok": False, "curriculum": None, "steps": [],
               "seeds": [], "error": None}
     try:
+        curriculum = _curriculum_file(curriculum)
+        result["file"] = str(curriculum)
         cur, runs = prepare(curriculum, runs_dir, None, Path("."), reuse=False)
         for r in runs:  # a missing input file (learn.from: a.pt) is the file's problem too
             for p in r.planned:
@@ -566,7 +589,7 @@ def validate(
 
 @app.command()
 def plan(
-    curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
+    curriculum: CurriculumArg,
     fmt: Annotated[PlanFormat, typer.Option(
         "--format", help="A table, or the step graph as Mermaid or Graphviz dot.")
     ] = PlanFormat.text,
@@ -583,6 +606,7 @@ def plan(
     from .curriculum import dot, mermaid
     from .runner.execute import prepare
 
+    curriculum = _curriculum_file(curriculum)
     if json_out and fmt is not PlanFormat.text:
         raise PlaidError(f"--json gives the plan's table as JSON; with --format {fmt} leave "
                          "--json out")
@@ -674,7 +698,7 @@ def _ray_options(executor: Executor, jobs: int, address: Optional[str],
 
 @app.command()
 def run(
-    curriculum: Annotated[Path, typer.Argument(help="A curriculum YAML file.")],
+    curriculum: CurriculumArg,
     seed: Annotated[Optional[list[int]], typer.Option(
         help="Run these seeds (default: the file's).", min=0, max=L.SEED_MAX)] = None,
     jobs: Annotated[int, typer.Option(help="Independent steps run at once (processes).", min=1)] = 1,
@@ -705,6 +729,7 @@ def run(
     from .ui import RunProgress
 
     t0 = _time.monotonic()
+    curriculum = _curriculum_file(curriculum)
     if report_dir is not None:  # before hours of training: a page plaid did not write stays
         from .outputs import check_report
 

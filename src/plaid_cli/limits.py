@@ -26,6 +26,9 @@ STEP_ID_LENGTH_MAX = 200
 keeps under 255 bytes; a strategy's ids join task names (``distill-flat+incline``)."""
 
 YAML_VALUES_MAX = 100_000
+
+EXTENDS_DEPTH_MAX = 8
+"""Most curriculum files in one ``extends:`` chain."""
 """Values a curriculum file may expand to, aliases and merges expanded: the shipped ones
 have a few hundred; a few hundred bytes of nested aliases can make billions."""
 

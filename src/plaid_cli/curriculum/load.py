@@ -23,7 +23,7 @@ import yaml
 from pydantic import ValidationError
 
 from ..errors import ConfigError
-from ..limits import NAME_PATTERN, YAML_VALUES_MAX
+from ..limits import EXTENDS_DEPTH_MAX, NAME_PATTERN, YAML_VALUES_MAX
 from .schema import Curriculum
 from .source import FormError, Loc, Locator, SourceMap, describe_loc, explain_validation
 
@@ -178,14 +178,7 @@ def parse_yaml(text: str, file: str) -> tuple[Any, SourceMap]:
 # ----------------------------------------------------------------------------------------
 # entry points
 # ----------------------------------------------------------------------------------------
-def loads(text: str, name: str | None = None, file: str | None = None) -> Curriculum:
-    """Parse and validate a curriculum from YAML text.
-
-    ``name`` is the curriculum's name when the text gives no ``name:`` (a file's stem);
-    ``file`` is what error messages call the source (default ``name``, or
-    ``<curriculum>``). Raises ConfigError.
-    """
-    file = file or name or "<curriculum>"
+def _document(text: str, file: str) -> tuple[dict, SourceMap]:
     data, src = parse_yaml(text, file)
     if data is None:
         raise ConfigError(f"{file}:1:1: the curriculum is empty; it needs at least `version: 1`")
@@ -194,6 +187,72 @@ def loads(text: str, name: str | None = None, file: str | None = None) -> Curric
             f"{file}:1:1: a curriculum is a mapping of keys (version, tasks, steps...), "
             f"not a {type(data).__name__}"
         )
+    return data, src
+
+
+def _merged(base: Any, mine: Any) -> Any:
+    """``mine`` over ``base``: mappings merge key by key, anything else is replaced."""
+    if not (isinstance(base, dict) and isinstance(mine, dict)):
+        return mine
+    out = dict(base)
+    for k, v in mine.items():
+        out[k] = _merged(base[k], v) if k in base else v
+    return out
+
+
+def _extend(data: dict, src: SourceMap, path: Path | None,
+            chain: tuple[Path, ...] = ()) -> tuple[dict, SourceMap]:
+    """The document with the file it ``extends:`` (and that file's own base) merged under
+    it: every key of the base that this file does not give, mappings merged key by key
+    (``defaults``, ``tasks``, ``budgets``, ``overrides``...), lists replaced; the base's
+    ``name`` is not inherited. Each path stays located in the file that gives it."""
+    if "extends" not in data:
+        return data, src
+    ext = data["extends"]
+    where = src.where(("extends",))
+    if not isinstance(ext, str) or not ext.endswith((".yaml", ".yml")):
+        raise ConfigError(f"{where}: field 'extends': a curriculum file to extend (a .yaml "
+                          f"path, relative to this file's folder); got {ext!r}")
+    if path is None:
+        raise ConfigError(f"{where}: field 'extends': only a curriculum file can extend "
+                          "another (this text has no folder to find it from)")
+    base_path = path.parent / ext
+    here = path.resolve()
+    if base_path.resolve() in (*chain, here):
+        names = " -> ".join(str(p) for p in (*chain, here, base_path.resolve()))
+        raise ConfigError(f"{where}: field 'extends': {ext!r} extends this file again "
+                          f"({names}); a curriculum cannot extend itself")
+    if len(chain) >= EXTENDS_DEPTH_MAX:
+        raise ConfigError(f"{where}: field 'extends': more than {EXTENDS_DEPTH_MAX} files "
+                          "extend one another; flatten the chain")
+    try:
+        text = base_path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{where}: field 'extends': no such curriculum file {base_path}") \
+            from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: field 'extends': cannot read {base_path} "
+                          f"({getattr(exc, 'strerror', None) or exc})") from None
+    base, base_src = _document(text, str(base_path))
+    base, base_src = _extend(base, base_src, base_path, (*chain, here))
+    base.pop("name", None)
+    mine = {k: v for k, v in data.items() if k != "extends"}
+    merged = _merged(base, mine)
+    return merged, src.under(base_src, merged)
+
+
+def loads(text: str, name: str | None = None, file: str | None = None,
+          path: Path | None = None) -> Curriculum:
+    """Parse and validate a curriculum from YAML text.
+
+    ``name`` is the curriculum's name when the text gives no ``name:`` (a file's stem);
+    ``file`` is what error messages call the source (default ``name``, or
+    ``<curriculum>``); ``path``, the file the text was read from, is where an
+    ``extends:`` is found from. Raises ConfigError.
+    """
+    file = file or name or "<curriculum>"
+    data, src = _document(text, file)
+    data, src = _extend(data, src, path)
     if "name" not in data:
         if name is None or not re.fullmatch(NAME_PATTERN, name):
             # the name names the run directory, so a file called `...yaml` cannot lend it
@@ -228,5 +287,5 @@ def load_curriculum(path: str | Path) -> Curriculum:
         raise ConfigError(f"{path}: the file is not UTF-8 text ({exc.reason})") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the curriculum ({exc.strerror})") from None
-    return loads(text, name=path.stem, file=str(path))
+    return loads(text, name=path.stem, file=str(path), path=path)
 

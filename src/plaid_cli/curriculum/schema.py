@@ -48,7 +48,7 @@ from .fields import (
     unique,
 )
 from .source import FormError, did_you_mean
-from .specs import DistillSpec, EvaluateSpec, InjectSpec, LearnSpec, Step
+from .specs import DistillSpec, EvaluateSpec, InjectSpec, LearnSpec, NetworkOptions, Step
 
 # re-exported: the lists and the step models were defined here before :mod:`.fields` and
 # :mod:`.specs` took them
@@ -85,6 +85,10 @@ class Defaults(Strict):
         "`settings` alone (e.g. longer training episodes only where a skill is refined)",
     )
     reward: Reward = "paper"
+    network: NetworkOptions | None = Field(
+        None, description="a fresh network's design for every learn step from scratch "
+        "(e.g. `{action_prior: none}`, the paper's form); a step's own `network:` fields "
+        "win; transfers inherit their source's network")
     reset_std: float | None = Field(
         None, gt=0, le=STD_MAX, description="every transfer (a learn step `from` a policy) resets "
         "the exploration std to this value before training, unless the step gives its own "
@@ -123,6 +127,8 @@ class Curriculum(Strict):
 
     version: Literal[1]
     name: Name = Field(description="names the run directory <runs>/<name>/: a plain name")
+    # `extends: base.yaml` is resolved by the loader (the base file merged under this one)
+    # before validation, so it never reaches the model
     description: str | None = None
     defaults: Defaults = Field(default_factory=Defaults)
     budgets: dict[str, BudgetPreset] = Field(default_factory=dict)

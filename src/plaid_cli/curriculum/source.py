@@ -38,6 +38,20 @@ class SourceMap:
     file: str
     keys: dict[Loc, tuple[int, int]] = field(default_factory=dict)
     values: dict[Loc, tuple[int, int]] = field(default_factory=dict)
+    #: for a document merged from several files (``extends:``): the file of each path
+    #: that another file than ``file`` gave
+    files: dict[Loc, str] = field(default_factory=dict)
+
+    def _find(self, loc: Iterable[Any], key: bool) -> tuple[Loc, tuple[int, int]]:
+        loc = tuple(loc)
+        while True:
+            table = (self.keys, self.values) if key else (self.values, self.keys)
+            for t in table:
+                if loc in t:
+                    return loc, t[loc]
+            if not loc:
+                return (), (1, 1)
+            loc = loc[:-1]
 
     def position(self, loc: Iterable[Any], key: bool = False) -> tuple[int, int]:
         """The position of ``loc``, or of its nearest ancestor that exists in the file.
@@ -45,19 +59,50 @@ class SourceMap:
         ``key=True`` prefers the key's position (for "unknown key" errors); otherwise the
         value's (for "wrong value" errors).
         """
-        loc = tuple(loc)
-        while True:
-            table = (self.keys, self.values) if key else (self.values, self.keys)
-            for t in table:
-                if loc in t:
-                    return t[loc]
-            if not loc:
-                return (1, 1)
-            loc = loc[:-1]
+        return self._find(loc, key)[1]
 
     def where(self, loc: Iterable[Any], key: bool = False) -> str:
-        line, col = self.position(loc, key)
-        return f"{self.file}:{line}:{col}"
+        found, (line, col) = self._find(loc, key)
+        return f"{self.files.get(found, self.file)}:{line}:{col}"
+
+    def file_of(self, loc: Iterable[Any]) -> str:
+        """The file that gave ``loc`` (or its nearest located ancestor)."""
+        return self.files.get(self._find(loc, False)[0], self.file)
+
+    def under(self, base: "SourceMap", data: Any) -> "SourceMap":
+        """This file's map over ``base``'s (the file it extends): each path is located in
+        the file that gives it in ``data``, the merged document; where this file gives a
+        value that is not a mapping, nothing of ``base`` under that path is kept."""
+        out = SourceMap(self.file)
+        replaced = [loc for loc in self.values
+                    if not isinstance(_at(data, loc), dict)]
+
+        def shadowed(loc: Loc) -> bool:
+            return any(loc[:len(r)] == r and len(loc) > len(r) for r in replaced)
+
+        for table, mine, theirs in ((out.keys, self.keys, base.keys),
+                                    (out.values, self.values, base.values)):
+            for loc, pos in theirs.items():
+                if not shadowed(loc) and loc not in mine:
+                    table[loc] = pos
+                    out.files[loc] = base.files.get(loc, base.file)
+            for loc, pos in mine.items():
+                table[loc] = pos
+                if loc in self.files:
+                    out.files[loc] = self.files[loc]
+        return out
+
+
+def _at(data: Any, loc: Loc) -> Any:
+    """The value at ``loc`` in ``data`` (None where the path does not exist)."""
+    for part in loc:
+        if isinstance(data, dict) and part in data:
+            data = data[part]
+        elif isinstance(data, list) and isinstance(part, int) and 0 <= part < len(data):
+            data = data[part]
+        else:
+            return None
+    return data
 
 
 def dotted(loc: Iterable[Any]) -> str:

@@ -281,8 +281,11 @@ class LearnSpec(StepSpec):
             "seed": scope.seed,
         }
         # only when given, so steps without them keep their fingerprints
-        if self.network is not None and self.network.given():
-            params["network"] = self.network.given()
+        network = {} if self.from_ is not None or d.network is None else d.network.given()
+        if self.network is not None:
+            network.update(self.network.given())
+        if network:
+            params["network"] = network
         reset_std = self.reset_std
         if reset_std is None and self.from_ is not None:
             reset_std = d.reset_std  # defaults.reset_std: every transfer's

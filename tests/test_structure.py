@@ -180,6 +180,7 @@ LAYERS = {
     "policy": FLOOR | {"sim"},
     "learn": FLOOR | {"sim", "policy"},
     "evaluate": FLOOR | {"sim", "policy"},
+    "sb3": FLOOR | {"sim"},
     "runner": FLOOR | {"curriculum"},
     "report": FLOOR,
     "ui": FLOOR,

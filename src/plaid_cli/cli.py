@@ -266,8 +266,16 @@ def train(
 @app.command("eval")
 def eval_(
     policies: Annotated[
-        list[Path], typer.Argument(help="Policy files (.pt) or run steps (curriculum:step).")
-    ],
+        Optional[list[Path]],
+        typer.Argument(help="Policy files (.pt) or run steps (curriculum:step).")
+    ] = None,
+    sb3: Annotated[Optional[list[Path]], typer.Option(
+        "--sb3", metavar="MODEL.zip", help="A Stable-Baselines3 MlpPolicy (PPO, A2C) saved "
+        "by model.save() after training on a plaid env, scored like a policy file "
+        "(repeatable; read as tensors only, nothing in it is run).")] = None,
+    residual_scale: Annotated[Optional[float], typer.Option(
+        help="With --sb3: the env's residual_scale the models were trained with "
+             "(action_mode='residual'); default 1, the env's.")] = None,
     tasks: Annotated[str, typer.Option(help="Comma-separated tasks.")] = "flat",
     episodes: Annotated[int, typer.Option(help="Episodes per task.", min=1,
                                           max=L.EVAL_EPISODES_MAX)] = 10,
@@ -295,17 +303,19 @@ def eval_(
     from .outputs import check_output
 
     presets = _reward_presets(reward)
+    _check_eval_policies(policies, sb3, residual_scale)
     task_list = _csv(tasks)
     if not task_list:
         raise PlaidError(f"--tasks {tasks!r} names no task; give one or more, comma-separated "
                          "(plaid env list shows them)")
     to_stdout = json_out is not None and str(json_out) == "-"
     if json_out is not None and not to_stdout:
-        check_output(json_out, policies, force, flag="--json")
+        check_output(json_out, [*(policies or []), *(sb3 or [])], force, flag="--json")
     terrain_seed = split_seed(split.value) if seed is None else seed
     with _stdout_to_stderr(to_stdout):
-        results = _evaluate_all([_resolve_policy(p, runs_dir) for p in policies], task_list,
-                                presets, episodes, seconds, terrain_seed)
+        loaded = _eval_policies([_resolve_policy(p, runs_dir) for p in policies or []],
+                                sb3 or [], 1.0 if residual_scale is None else residual_scale)
+        results = _evaluate_all(loaded, task_list, presets, episodes, seconds, terrain_seed)
     if to_stdout:
         _print_json(results)
         return
@@ -315,24 +325,51 @@ def eval_(
         out.print(f"wrote {json_out}")
 
 
-def _evaluate_all(paths: list[Path], tasks: list[str], presets: list[str], episodes: int,
+def _check_eval_policies(policies, sb3, residual_scale: Optional[float]) -> None:
+    if not policies and not sb3:
+        raise PlaidError("plaid eval needs a policy: give policy files (.pt), run steps "
+                         "(curriculum:step) or --sb3 MODEL.zip")
+    if residual_scale is not None and not sb3:
+        raise PlaidError("--residual-scale applies to --sb3 models only (a plaid policy "
+                         "file knows its own actions)")
+    if residual_scale is not None and not 0 < residual_scale < float("inf"):
+        raise PlaidError(f"--residual-scale {residual_scale:g}: give the positive number of "
+                         "joint half ranges per unit of action the --sb3 model was trained with")
+
+
+def _eval_policies(paths: list[Path], sb3: list[Path], residual_scale: float) -> list:
+    """(path, policy, the row's fields) for plaid's policy files, then for the SB3 zips
+    (``policy.sb3_zip``), each read before any is evaluated (a bad file fails at once)."""
+    from .curriculum.plan import file_sha256
+    from .policy import artifact
+    from .policy.sb3_zip import load_sb3_policy
+
+    out = []
+    for path in paths:
+        policy, manifest = artifact.load_policy(path)
+        out.append((path, policy, {"sha256": manifest["sha256"]}))
+    for path in sb3:
+        policy = load_sb3_policy(path, residual_scale)
+        out.append((path, policy, {"sha256": file_sha256(path), "sb3": policy.describe()}))
+    return out
+
+
+def _evaluate_all(loaded: list, tasks: list[str], presets: list[str], episodes: int,
                   seconds: float, seed: int) -> list[dict]:
     """One row per (policy, task): the first preset's figures, and the other presets'
     average rewards of the same episodes as ``avg_reward_<preset>``."""
     from .evaluate import evaluate
-    from .policy import artifact
     from .sim.rewards import make_reward_config
 
     configs = {name: make_reward_config(name) for name in presets}
     results = []
-    for path in paths:
-        policy, manifest = artifact.load_policy(path)
+    for path, policy, fields in loaded:
         for t in tasks:
             first = None
             for name, cfg in configs.items():
                 r = evaluate(policy, t, episodes=episodes, seconds=seconds, seed=seed,
                              reward=cfg)
-                r.update(policy=str(path), sha256=manifest["sha256"], reward=name)
+                r.update(policy=str(path), **fields, reward=name)
                 if first is None:
                     first = r
                 else:  # the same episodes (the reward does not act): one row, both scores

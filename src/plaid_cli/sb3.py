@@ -56,7 +56,7 @@ class PlaidVecEnv(VecEnv):
 
     def reset(self) -> np.ndarray:
         seeds = self._seeds if any(s is not None for s in self._seeds) else None
-        obs, _ = self.venv.reset(seed=seeds)
+        obs, _ = self.venv.reset(seed=seeds)  # C order (vector_env.PlaidVectorEnv.reset)
         self.reset_infos = [{} for _ in range(self.num_envs)]
         self._reset_seeds()
         self._reset_options()
@@ -75,7 +75,8 @@ class PlaidVecEnv(VecEnv):
             infos[i]["terminal_observation"] = r.final_obs[i, index]
             infos[i]["episode"] = {"r": round(e["return"], 6), "l": e["length"],
                                    "t": round(time.time() - self._t0, 6)}
-        return (r.obs[:, index], r.reward.astype(np.float32), r.done, infos)
+        # C order, as DummyVecEnv's buffers (PlaidVectorEnv.observations says why)
+        return self.venv.observations(r.obs), r.reward.astype(np.float32), r.done, infos
 
     def close(self) -> None:
         self.venv.close()

@@ -69,7 +69,8 @@ class SB3Policy:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32)[:, self.index])
+        # C order, as SB3's envs give it (torch's products round by memory layout)
+        x = torch.as_tensor(np.ascontiguousarray(np.asarray(obs, np.float32)[:, self.index]))
         a = np.clip(self.pi(x).numpy(), self.low, self.high)
         if self.action_mode == "residual":
             return sim_actions.residual_targets(obs, a, self.residual_scale)

@@ -29,6 +29,9 @@ entries keep their stream), as the sync vector env seeds its single envs; an uns
 ``reset()`` continues the streams (env i's from ``i`` at construction). Where an episode
 ends by a simulation blow-up (``unstable``), ``final_info["x"]`` is 0, where the single env
 reports the exploded position (``VecBiped`` reports the episode's distance so).
+
+An episode that ends by a fall on its last allowed step is both terminated and truncated,
+as Gymnasium's ``TimeLimit`` reports it (``VecBiped`` itself calls it terminated only).
 """
 
 from __future__ import annotations
@@ -125,7 +128,13 @@ class PlaidVectorEnv(gym.vector.VectorEnv):
                 if s is not None:
                     self.vec.seed(i, int(s))
             self.full_obs = self.vec.reset_all()
-        return self.full_obs[:, self.index], {}
+        return self.observations(self.full_obs), {}
+
+    def observations(self, full_obs: np.ndarray) -> np.ndarray:
+        """The features' entries of full observations, a new array in C order (a column
+        selection alone is laid out column-major, and torch's matrix products round
+        differently by layout: a network would not act exactly as on the single envs')."""
+        return np.ascontiguousarray(full_obs[:, self.index])
 
     def step_batch(self, actions) -> StepResult:
         """One step of every env, as ``VecBiped`` reports it (full observations, finished
@@ -140,8 +149,11 @@ class PlaidVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         r = self.step_batch(actions)
-        return (r.obs[:, self.index], r.reward.astype(np.float64), r.terminated.copy(),
-                r.truncated.copy(), self.step_infos(r))
+        truncated = r.truncated.copy()
+        for e in r.episodes:  # a fall on the last step is truncated too, as by TimeLimit
+            truncated[e["env"]] |= e["length"] >= self.vec.max_steps
+        return (self.observations(r.obs), r.reward.astype(np.float64), r.terminated.copy(),
+                truncated, self.step_infos(r))
 
     def step_infos(self, r: StepResult) -> dict:
         """The infos of a step, in Gymnasium's vector layout (module docstring)."""

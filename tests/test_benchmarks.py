@@ -139,3 +139,15 @@ def test_sim_throughput_reports_every_measure():
         assert row[f"{key}_steps_per_s"] > 0, key
     assert row["ratio_b_over_a2"] > 0 and row["ratio_b0_over_a0"] > 0
     assert row["mean_episode_length"] > 0
+
+
+def test_sb3_vec_env_measures_each_vec_env_in_turn():
+    pytest.importorskip("stable_baselines3")
+    import sb3_vec_env  # benchmarks/sb3_vec_env.py
+
+    row = sb3_vec_env.measure(2, samples=64, rounds=1)
+    assert set(row["results"]) == {"plaid", "dummy", "subproc"}
+    for kind, r in row["results"].items():
+        assert r["samples_per_s"] > 0 and r["rollout_samples_per_s"] >= r["samples_per_s"]
+    assert row["results"]["dummy"]["samples_per_s_over_dummy"] == 1.0
+    assert row["samples_per_round"] == 64 and row["n_steps"] == 32

@@ -5,7 +5,9 @@ all its default hyperparameters except the env count (``--n-envs``, default 1) a
 network size (``net_arch=[512, 256]``, the paper's), on ``plaid/Biped2D-Flat-v0`` with
 ``action_mode="residual"`` (the action is an offset from the reference clip's pose at the
 current phase, ``--residual-scale`` joint half ranges per unit, default 0.5) and blind
-features (``character``). Nothing of plaid's own learners is used. ``--ppo KEY=VALUE`` changes one
+features (``character``), its envs batched in plaid's SB3 VecEnv
+(``plaid_cli.sb3.PlaidVecEnv``; ``--vec-env dummy`` for SB3's ``make_vec_env``, which
+learns the same weights, step by step slower). Nothing of plaid's own learners is used. ``--ppo KEY=VALUE`` changes one
 of SB3's PPO settings: ``--ppo gamma=0.95`` (the task's discount, the paper's and plaid's,
 where SB3's default is 0.99) walked in a quarter to a half of the samples (README).
 
@@ -23,6 +25,7 @@ progress line per evaluation goes to stderr.
 Usage (``pip install -e ".[sb3]"`` first):
 
     python examples/sb3_walk.py [--budget 600] [--eval-every 30] [--n-envs 1] [--seed 0]
+        [--vec-env plaid|dummy]
         [--residual-scale 0.5] [--ppo KEY=VALUE ...] [--normalize]
 
 ``--n-steps``, ``--max-samples``, ``--eval-episodes`` and ``--eval-seconds`` exist for a
@@ -61,6 +64,7 @@ import torch  # noqa: E402
 
 import plaid_cli.sim  # noqa: E402,F401  (registers the env ids)
 from plaid_cli.evaluate import WalkCriterion, evaluate  # noqa: E402
+from plaid_cli.sb3 import PlaidVecEnv  # noqa: E402
 from plaid_cli.sim import actions, observations as obs_mod  # noqa: E402
 from plaid_cli.sim.tasks import get_task  # noqa: E402
 
@@ -164,7 +168,10 @@ def main(argv: list[str] | None = None) -> dict:
                     help="training seconds (evaluations excluded); default 600")
     ap.add_argument("--eval-every", type=float, default=30.0,
                     help="training seconds between evaluations; default 30")
-    ap.add_argument("--n-envs", type=int, default=1, help="SB3 envs (DummyVecEnv); default 1")
+    ap.add_argument("--n-envs", type=int, default=1, help="SB3 envs; default 1")
+    ap.add_argument("--vec-env", choices=("plaid", "dummy"), default="plaid",
+                    help="plaid: the envs batched (plaid_cli.sb3.PlaidVecEnv, default); "
+                    "dummy: SB3's make_vec_env (a DummyVecEnv of single envs)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--residual-scale", type=float, default=0.5,
                     help="joint half ranges per unit of action; default 0.5 (1 = plaid's own "
@@ -194,8 +201,11 @@ def main(argv: list[str] | None = None) -> dict:
     env_kwargs = {"features": FEATURES, "action_mode": "residual",
                   "residual_scale": args.residual_scale}
     torch.manual_seed(args.seed)
-    venv = make_vec_env(get_task(TASK).env_id, n_envs=args.n_envs, seed=args.seed,
-                        env_kwargs=env_kwargs)
+    if args.vec_env == "plaid":
+        venv = PlaidVecEnv(args.n_envs, TASK, **env_kwargs)
+    else:
+        venv = make_vec_env(get_task(TASK).env_id, n_envs=args.n_envs, seed=args.seed,
+                            env_kwargs=env_kwargs)
     if args.normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False)
     ppo_kw = {} if args.n_steps is None else {"n_steps": args.n_steps}
@@ -225,6 +235,7 @@ def main(argv: list[str] | None = None) -> dict:
         "env": {"id": get_task(TASK).env_id, **env_kwargs, "features": list(FEATURES),
                 "vec_normalize": "observations" if args.normalize else None},
         "sb3": {"algo": "PPO", "policy": "MlpPolicy", "n_envs": args.n_envs,
+                "vec_env": args.vec_env,
                 "net_arch": NET_ARCH, "device": str(model.device),
                 **{k: _plain(getattr(model, k)) for k in PPO_SETTINGS},
                 "clip_range": _plain(model.clip_range(1.0))},

@@ -37,6 +37,7 @@ def test_sb3_walk_runs_briefly_and_prints_its_figures(capsys):
     assert out["env"]["action_mode"] == "residual" and out["env"]["features"] == ["character"]
     sb3 = out["sb3"]
     assert sb3["net_arch"] == [512, 256] and sb3["n_envs"] == 2 and sb3["n_steps"] == 64
+    assert sb3["vec_env"] == "plaid"  # the batched env by default
     assert sb3["batch_size"] == 64 and sb3["learning_rate"] == 3e-4  # SB3's defaults
     assert sb3["gamma"] == 0.99 and out["env"]["residual_scale"] == 0.5  # SB3's; the example's
     evals = out["evaluations"]
@@ -78,12 +79,13 @@ def test_ppo_settings_change_only_what_is_named_and_are_recorded(capsys):
     ex = load_example()
     out = ex.main(["--n-envs", "1", "--n-steps", "64", "--max-samples", "64",
                    "--eval-episodes", "1", "--eval-seconds", "1", "--ppo", "gamma=0.95",
-                   "--ppo", "ent_coef=0.01"])
+                   "--ppo", "ent_coef=0.01", "--vec-env", "dummy"])
     capsys.readouterr()
     sb3 = out["sb3"]
     assert sb3["gamma"] == 0.95 and sb3["ent_coef"] == 0.01
     assert sb3["gae_lambda"] == 0.95 and sb3["n_epochs"] == 10  # the rest stay SB3's
     assert out["env"]["vec_normalize"] is None
+    assert sb3["vec_env"] == "dummy"
 
 
 def test_unknown_ppo_setting_is_refused(capsys):

@@ -181,6 +181,7 @@ LAYERS = {
     "learn": FLOOR | {"sim", "policy"},
     "evaluate": FLOOR | {"sim", "policy"},
     "sb3": FLOOR | {"sim"},
+    "shipped": FLOOR,
     "runner": FLOOR | {"curriculum"},
     "report": FLOOR,
     "ui": FLOOR,

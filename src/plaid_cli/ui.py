@@ -336,7 +336,27 @@ def _manifest_rows(manifest: Mapping[str, Any]) -> list[tuple[str, Any]]:
         ("curriculum", lineage.get("curriculum")),
         ("fingerprint", lineage.get("fingerprint")),
         ("command", manifest.get("command")),
+        *_provenance_rows(manifest.get("provenance")),
     ]
+
+
+def _provenance_rows(section: Any) -> list[tuple[str, Any]]:
+    """``versions`` and ``commit`` of a manifest's provenance (policy/provenance.py);
+    one row saying it is not recorded for a file written before plaid recorded it."""
+    if not isinstance(section, Mapping):
+        return [("provenance", "not recorded (written before plaid recorded it)")]
+    versions = ", ".join(f"{n} {section.get(n) or '?'}"
+                         for n in ("python", "torch", "numpy", "mujoco"))
+    commit = section.get("commit")
+    if commit is None:
+        where = "not recorded (not run from plaid's git checkout, or git did not answer)"
+    else:
+        state = ("clean" if section.get("dirty") is False else
+                 "uncommitted changes under src/" if section.get("src_dirty") else
+                 "uncommitted changes outside src/" if section.get("dirty") else
+                 "checkout state unknown")
+        where = f"{commit} ({state})"
+    return [("versions", versions), ("commit", where)]
 
 
 def manifest_table(

@@ -43,6 +43,7 @@ from ..errors import ArtifactError, PlaidError
 from ..sim import biped, observations as obs_mod
 from .migrate import FORMAT_VERSION, MIGRATIONS, check_version, migrate
 from .networks import ActorCritic, NetworkSpec
+from .provenance import provenance
 from .storage import check_plain, content_hash, jsonable, load_raw, short_hash, write_atomic
 
 __all__ = [
@@ -54,8 +55,8 @@ __all__ = [
 KINDS = ("policy", "checkpoint")
 
 #: manifest fields a caller may pass to save_policy / save_checkpoint, with defaults;
-#: the rest (format, versions, network, observation, action, normalisation, hash) are
-#: taken from the policy and this plaid, so they cannot disagree with the weights.
+#: the rest (format, versions, provenance, network, observation, action, normalisation,
+#: hash) are taken from the policy and this plaid, so they cannot disagree with the weights.
 _CALLER_FIELDS: dict[str, Callable[[], Any]] = {
     "created": lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"),
     "tasks": list,
@@ -145,6 +146,9 @@ def _policy_manifest(
         "evaluation": dict(given["evaluation"]),
         "lineage": _lineage(given["lineage"]),
         "command": str(given["command"]),
+        # library versions and plaid's commit (provenance.py); absent in older files,
+        # which still load: format 3 is unchanged, readers use manifest.get("provenance")
+        "provenance": provenance(),
     }
     # A JSON round trip makes the returned manifest exactly what load returns (tuples
     # become lists, numpy scalars plain numbers) and fails early on non-JSON values.
@@ -186,7 +190,8 @@ def save_policy(path: str | os.PathLike, policy: ActorCritic, **manifest_fields:
     ``curriculum``, ``experts``: {task: hash}, ``injected``: feature groups), ``command``
     (default: this process's command line), ``created`` (default: now, UTC ISO).
     Network, observation and action specs and the normalisation summary are taken from
-    the policy itself.
+    the policy itself; ``provenance`` (python, plaid, torch, numpy and mujoco versions,
+    plaid's git commit and whether its checkout was dirty) from this process.
     """
     return _save(path, "policy", policy, {}, manifest_fields)
 

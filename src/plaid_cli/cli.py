@@ -34,7 +34,7 @@ app = typer.Typer(
 )
 env_app = typer.Typer(help="The simulated tasks and their Gymnasium envs.", no_args_is_help=True)
 app.add_typer(env_app, name="env")
-models_app = typer.Typer(help="Inspect policy files.", no_args_is_help=True)
+models_app = typer.Typer(help="Inspect policy files; write their model cards.", no_args_is_help=True)
 app.add_typer(models_app, name="models")
 
 # off a terminal (pipes, CI logs) rich assumes 80 columns, too narrow for the eval table
@@ -904,6 +904,30 @@ def models_show(
         from .ui import manifest_table
 
         out.print(manifest_table(manifest, path))
+
+
+@models_app.command("card")
+def models_card(
+    path: Annotated[Path, typer.Argument(help="A policy file.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="The card's folder.")],
+    evaluate: Annotated[bool, typer.Option(
+        "--eval", help="Also evaluate the policy now on its tasks, on the test split, and "
+        "add those results.")] = False,
+    episodes: Annotated[int, typer.Option(help="Episodes per task for --eval.", min=1,
+                                          max=L.EVAL_EPISODES_MAX)] = 10,
+    seconds: Annotated[float, typer.Option(help="Seconds per episode for --eval.",
+                                           min=L.EVAL_SECONDS_MIN,
+                                           max=L.EVAL_SECONDS_MAX)] = 20.0,
+    force: OverwriteOpt = False,
+) -> None:
+    """Write a Hugging Face-style model folder for a policy: README.md (YAML metadata with
+    a model-index of its results per task and split, how it was made, how to use it) and
+    a copy of the policy file."""
+    from .policy.card import write_card
+
+    page = write_card(path, output, evaluate=evaluate, episodes=episodes, seconds=seconds,
+                      force=force)
+    out.print(f"wrote {page} and {output / path.name}")
 
 
 def _help_text(doc: Optional[str]) -> str:

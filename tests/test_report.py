@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plaid_cli import report
+from plaid_cli import report, stats
 from plaid_cli.errors import PlaidError
 
 FIXTURE = Path(__file__).parent / "fixtures" / "report"
@@ -77,7 +77,15 @@ def test_final_and_forgetting_tables_are_computed_from_the_records():
             assert forget[k] == _cell([e[task]["avg_reward"] / o[task] - 1
                                        for e, o in zip(evals, owns)])
         per_seed = [np.mean([e[t]["avg_reward"] for t in e]) for e in evals]
-        assert final[-1] == _cell(per_seed)
+        assert final[-2] == _cell(per_seed)
+        # the IQM of the (seed, task) rewards, by hand: sorted, a quarter cut at each end
+        pooled = sorted(e[t]["avg_reward"] for e in evals for t in e)
+        cut = len(pooled) // 4
+        iqm = float(np.mean(pooled[cut:len(pooled) - cut]))
+        _, lo, hi = stats.iqm_interval([[e[t]["avg_reward"] for e in evals]
+                                        for t in report.PAPER_TASKS if t in evals[0]])
+        assert final[-1] == f"{iqm:.3f} [{lo:.3f}, {hi:.3f}]"
+        assert lo <= iqm <= hi
         falls = _row(_section(md, "Falls"), f"{method} (2 seeds)")
         assert falls[0] == " ".join(f"{e['flat']['falls']}/{e['flat']['episodes']}"
                                     for e in evals)
@@ -86,7 +94,7 @@ def test_final_and_forgetting_tables_are_computed_from_the_records():
 def test_paper_rows_cover_all_five_tasks_when_the_runs_cover_two():
     md = report.tables([report.load_run(r) for r in _runs(FIXTURE)])
     assert _row(_section(md, "Table 2"), "plaid (paper, 5 seeds)") == [
-        "0.891", "0.800", "0.666", "0.602", "0.529", "0.698"]
+        "0.891", "0.800", "0.666", "0.602", "0.529", "0.698", "—"]  # no IQM of the paper's
     assert _row(_section(md, "Table 1"), "multitasker (paper, 5 seeds)") == [
         "-0.001", "-0.053", "-0.030", "0.119", "0.000", "0.009"]
 
@@ -125,13 +133,27 @@ def test_the_pairwise_reading_is_welch_on_the_per_seed_averages():
     cells = _row(_section(md, "PLAID against"), "plaid − multitasker")
     assert cells[0] == f"{diff:+.3f}"
     assert cells[1] == f"[{lo:+.3f}, {hi:+.3f}]"
-    assert cells[3] == report.verdict((diff, lo, hi), +1, (2, 2))
+    assert cells[4] == report.verdict((diff, lo, hi), +1, (2, 2))
+    # P(PLAID > MultiTasker) by hand: per task the share of seed pairs PLAID wins (ties 1/2)
+    rows = {m: [_eval_rows(r) for r in sorted((FIXTURE / "runs" / m).glob("*"))]
+            for m in ("plaid", "multitasker")}
+    tasks = [t for t in report.PAPER_TASKS if t in rows["plaid"][0]]
+    per_task = []
+    for t in tasks:
+        wins = [(x[t]["avg_reward"] > y[t]["avg_reward"]) + 0.5 * (x[t]["avg_reward"]
+                                                                    == y[t]["avg_reward"])
+                for x in rows["plaid"] for y in rows["multitasker"]]
+        per_task.append(np.mean(wins))
+    p, plo, phi = stats.improvement_interval(
+        *[[[e[t]["avg_reward"] for e in rows[m]] for t in tasks] for m in ("plaid", "multitasker")])
+    assert p == pytest.approx(np.mean(per_task))
+    assert cells[2] == f"{p:.2f} [{plo:.2f}, {phi:.2f}]"
 
 
 def test_welch_interval_by_hand():
-    # equal variances (1) and sizes (3): se = sqrt(2/3), df = 4, t = 2.776
+    # equal variances (1) and sizes (3): se = sqrt(2/3), df = 4, t = 2.7764451 (exact)
     diff, lo, hi = report.welch_interval([1, 2, 3], [4, 5, 6])
-    half = 2.776 * math.sqrt(2 / 3)
+    half = 2.7764451051977987 * math.sqrt(2 / 3)
     assert diff == pytest.approx(-3.0)
     assert (lo, hi) == (pytest.approx(-3 - half), pytest.approx(-3 + half))
     assert report.verdict((diff, lo, hi), +1, (3, 3)) == "refuted"
@@ -141,12 +163,14 @@ def test_welch_interval_by_hand():
     assert report.verdict(None, +1, (1, 2)).startswith("not separable")
 
 
-def test_t_quantiles_match_the_table_and_fall_with_df():
-    assert report.t975(4) == 2.776 and report.t975(1) == 12.706
-    assert report.t975(1e9) == pytest.approx(1.960, abs=1e-3)
-    qs = [report.t975(df) for df in np.linspace(1, 200, 400)]
-    assert all(a >= b for a, b in zip(qs, qs[1:]))
-    assert 3.182 > report.t975(3.5) > 2.776
+def test_t_quantiles_are_exact_and_fall_with_df():
+    # the printed tables' values, to their 3 decimals; fractional df need no interpolation
+    assert stats.t_quantile(4) == pytest.approx(2.776, abs=5e-4)
+    assert stats.t_quantile(1) == pytest.approx(12.706, abs=5e-4)
+    assert stats.t_quantile(1e9) == pytest.approx(1.960, abs=1e-3)
+    qs = [stats.t_quantile(df) for df in np.linspace(1, 200, 400)]
+    assert all(a > b for a, b in zip(qs, qs[1:]))
+    assert 3.182 > stats.t_quantile(3.5) > 2.776
 
 
 def test_a_stored_mixed_evaluation_shows_only_for_its_own_policy(tmp_path):

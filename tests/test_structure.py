@@ -181,7 +181,8 @@ LAYERS = {
     "learn": FLOOR | {"sim", "policy"},
     "evaluate": FLOOR | {"sim", "policy"},
     "runner": FLOOR | {"curriculum"},
-    "report": FLOOR,
+    "stats": FLOOR,
+    "report": FLOOR | {"stats"},
     "ui": FLOOR,
     "cli_args": FLOOR,
 }

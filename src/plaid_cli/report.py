@@ -6,13 +6,16 @@ curriculum are one *method*, their seeds aggregated as mean ± sample std. The r
 - learning curves per task (the paper's Figures 3-4): reward per step of the training
   episodes against the cumulative samples of each method's chain, mean ± std band over
   seeds, every method on one axis, the distillation phases marked;
-- Table 2: the final policy's average reward per task (the run's ``evaluate`` step) and
-  its mean over the tasks, with the paper's numbers in the same table;
+- Table 2: the final policy's average reward per task (the run's ``evaluate`` step), its
+  mean over the tasks and the IQM of the (seed, task) rewards with its stratified
+  bootstrap interval, with the paper's numbers in the same table;
 - Table 1: forgetting, the final policy's average reward relative to the one measured at
   the end of the task's own training (``final / own - 1``: 0 none, -1 all forgotten);
 - the falls of each final policy per task;
 - PLAID against each baseline: the difference of the mean final average reward, its 95 %
-  Welch interval over seeds, and whether that reproduces the paper's ordering;
+  Welch interval over seeds (Student's t from scipy), the probability of improvement
+  P(PLAID > baseline) with its stratified bootstrap interval (:mod:`plaid_cli.stats`), and
+  whether that reproduces the paper's ordering;
 - the cost of each method: samples and wall-clock summed over its steps;
 - the final policy on the *mixed* terrain, zero-shot (never trained on): how many episodes
   cross the whole time without falling and the distance walked; the evaluation is stored
@@ -39,6 +42,8 @@ from typing import Any
 import numpy as np
 
 from .errors import PlaidError
+# welch_interval is the report's too (report.welch_interval): the pairs and transfer tables
+from .stats import RESAMPLES, improvement_interval, iqm_interval, welch_interval
 
 #: the paper's five tasks, in its order (section 5, Results)
 PAPER_TASKS = ("flat", "incline", "steps", "slopes", "gaps")
@@ -80,46 +85,6 @@ PAPER_ORDER = {
 #: display order of the methods (others follow, by name)
 METHOD_ORDER = ("plaid", "multitasker", "parallel", "tl_only", "tl_only_distill")
 MIXED_FILE = "mixed_zero_shot.json"
-
-# two-sided 95 % quantiles of Student's t by degrees of freedom (df = inf: 1.960)
-_T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
-         9: 2.262, 10: 2.228, 12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042, 60: 2.000,
-         120: 1.980}
-
-
-def t975(df: float) -> float:
-    """Student's t 97.5 % quantile, interpolated linearly in 1/df between table points."""
-    if df <= 1:
-        return _T975[1]
-    keys = sorted(_T975)
-    if df >= keys[-1]:
-        a, b = keys[-1], math.inf
-        qa, qb = _T975[a], 1.960
-    else:
-        b = next(k for k in keys if k >= df)
-        if b == df:
-            return _T975[b]
-        a = max(k for k in keys if k < df)
-        qa, qb = _T975[a], _T975[b]
-    wa, wb, w = 1 / a, (0.0 if b == math.inf else 1 / b), 1 / df
-    return qb + (qa - qb) * (w - wb) / (wa - wb)
-
-
-def welch_interval(a: list[float], b: list[float]) -> tuple[float, float, float] | None:
-    """mean(a) - mean(b) and its 95 % Welch interval; None with fewer than 2 values a side."""
-    if len(a) < 2 or len(b) < 2:
-        return None
-    x, y = np.asarray(a, float), np.asarray(b, float)
-    diff = float(x.mean() - y.mean())
-    va, vb = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
-    se = math.sqrt(va + vb)
-    if se == 0.0:
-        return diff, diff, diff
-    df = (va + vb) ** 2 / ((va**2 / (len(x) - 1) if va else 0.0)
-                           + (vb**2 / (len(y) - 1) if vb else 0.0))
-    half = t975(df) * se
-    return diff, diff - half, diff + half
-
 
 def verdict(interval: tuple[float, float, float] | None, paper_sign: int, n: tuple[int, int]
             ) -> str:
@@ -286,10 +251,31 @@ def _label(method: str, rs: list[RunSummary]) -> str:
     return f"{method} ({len(rs)} seed{'s' if len(rs) != 1 else ''})"
 
 
-def _value_table(by, tasks, value, paper: dict, paper_avg: dict, digits: int = 3) -> list[str]:
-    """Rows: every method's mean ± std per task and of its per-seed task average."""
-    lines = ["| method | " + " | ".join(tasks) + " | average |",
-             "|---|" + "---|" * (len(tasks) + 1)]
+def _scores(rs: list[RunSummary], tasks: list[str], value=None) -> tuple[list[str], list]:
+    """The (task, run) scores of a method for IQM and P(improvement): the tasks every one
+    of its runs has a value for, each with one score per run."""
+    value = value or _final
+    common = [t for t in tasks if all(value(r, t) is not None for r in rs)]
+    return common, [[value(r, t) for r in rs] for t in common]
+
+
+def _iqm_cell(rs: list[RunSummary], tasks: list[str], value) -> str:
+    """IQM of a method's (run, task) scores, with its stratified bootstrap interval when it
+    has at least 2 runs."""
+    common, scores = _scores(rs, tasks, value)
+    if not common:
+        return "—"
+    est, lo, hi = iqm_interval(scores)
+    return f"{est:.3f}" + (f" [{lo:.3f}, {hi:.3f}]" if len(rs) > 1 else " (1 run)")
+
+
+def _value_table(by, tasks, value, paper: dict, paper_avg: dict, digits: int = 3,
+                 iqm: bool = False) -> list[str]:
+    """Rows: every method's mean ± std per task and of its per-seed task average; ``iqm``:
+    and the IQM of its (run, task) scores with its 95 % stratified bootstrap interval."""
+    lines = ["| method | " + " | ".join(tasks) + " | average |"
+             + (" IQM [95 % CI] |" if iqm else ""),
+             "|---|" + "---|" * (len(tasks) + 1 + iqm)]
     for method, rs in by.items():
         cells, avgs = [], []
         for t in tasks:
@@ -298,12 +284,13 @@ def _value_table(by, tasks, value, paper: dict, paper_avg: dict, digits: int = 3
             per = [v for t in tasks if (v := value(r, t)) is not None]
             if per:
                 avgs.append(float(np.mean(per)))
-        lines.append(f"| {_label(method, rs)} | " + " | ".join(cells) + f" | {_fmt(avgs, digits)} |")
+        lines.append(f"| {_label(method, rs)} | " + " | ".join(cells) + f" | {_fmt(avgs, digits)} |"
+                     + (f" {_iqm_cell(rs, tasks, value)} |" if iqm else ""))
         if method in paper:
             pv = [paper[method].get(t) for t in tasks]
             lines.append(f"| {method} (paper, 5 seeds) | " + " | ".join(
                 "—" if v is None else f"{v:.3f}" for v in pv)
-                + f" | {paper_avg[method]:.3f} |")
+                + f" | {paper_avg[method]:.3f} |" + (" — |" if iqm else ""))
     return lines
 
 
@@ -337,8 +324,9 @@ def _pairs_table(by, tasks) -> list[str]:
     if "plaid" not in by:
         return ["No PLAID runs among these: the pairwise comparison needs them."]
     base = [a for r in by["plaid"] if (a := r.average(tasks)) is not None]
-    lines = ["| PLAID − baseline | difference | 95 % interval (Welch) | paper | reading |",
-             "|---|---|---|---|---|"]
+    lines = ["| PLAID − baseline | difference | 95 % interval (Welch) | P(PLAID > baseline) "
+             "[95 % CI] | paper | reading |",
+             "|---|---|---|---|---|---|"]
     for method, rs in by.items():
         if method == "plaid":
             continue
@@ -352,9 +340,20 @@ def _pairs_table(by, tasks) -> list[str]:
         reading = ("the paper does not rank this pair" if sign == 0
                    else verdict(iv, sign, (len(base), len(other))))
         lines.append(f"| plaid − {method} | {diff:+.3f} | {ci} | "
+                     f"{_improvement_cell(by['plaid'], rs, tasks)} | "
                      f"{'PLAID higher' if sign > 0 else 'PLAID lower' if sign < 0 else '—'} "
                      f"({source}) | {reading} |")
     return lines
+
+
+def _improvement_cell(xs: list[RunSummary], ys: list[RunSummary], tasks: list[str]) -> str:
+    """P(X > Y) over the tasks both methods' runs all have, with its stratified bootstrap
+    interval."""
+    common = [t for t in _scores(xs, tasks)[0] if t in _scores(ys, tasks)[0]]
+    if not common:
+        return "—"
+    p, lo, hi = improvement_interval(_scores(xs, common)[1], _scores(ys, common)[1])
+    return f"{p:.2f} [{lo:.2f}, {hi:.2f}]"
 
 
 def _cost_table(by) -> list[str]:
@@ -583,7 +582,12 @@ def tables(all_runs: list[RunSummary]) -> str:
            "over seeds; a method's average is the mean over its seeds of the per-seed mean "
            "over tasks.", "",
            "### Final policy: average reward per task (Table 2)", ""]
-    out += _value_table(by, tasks, _final, PAPER_FINAL, PAPER_AVERAGE["final"])
+    out += _value_table(by, tasks, _final, PAPER_FINAL, PAPER_AVERAGE["final"], iqm=True)
+    out += ["", "IQM: the interquartile mean of a method's (seed, task) final rewards (the "
+            "middle 50 % averaged, robust to one outlying seed), with a 95 % stratified "
+            f"bootstrap interval ({RESAMPLES:,} resamples of the seeds within each task, "
+            "fixed generator seed); Agarwal et al. 2021. With 2-3 seeds the bootstrap has "
+            "few distinct resamples: read it as a summary of these seeds, not of the method."]
     out += ["", "### Forgetting: final / own training − 1 (Table 1)", ""]
     out += _value_table(by, tasks, _forgetting, PAPER_FORGETTING, PAPER_AVERAGE["forgetting"])
     out += ["", "The paper's averages are quoted as printed (its Table 1 averages differ from "
@@ -592,6 +596,10 @@ def tables(all_runs: list[RunSummary]) -> str:
     out += _falls_table(by, tasks)
     out += ["", "### PLAID against each baseline (difference of the average final reward)", ""]
     out += _pairs_table(by, tasks)
+    out += ["", "P(PLAID > baseline): the chance that a PLAID seed's final reward on a task "
+            "is above a baseline seed's, averaged over the tasks (ties count 1/2; "
+            "Agarwal et al. 2021), with its 95 % stratified bootstrap interval; 0.5 is no "
+            "difference."]
     out += ["", "### Cost (summed over each run's steps, reused steps included)", ""]
     out += _cost_table(by)
     out += ["", "### Mixed terrain, zero-shot", ""]

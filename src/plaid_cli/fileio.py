@@ -6,7 +6,9 @@ go to a temporary file in the same folder (``.<name>.<pid>.<random>.tmp``), are 
 then renamed over the target, and the folder is fsynced. A crash, a kill or a full disk
 leaves the old file (if any) untouched and no partial file under the target's name; the
 temporary file is removed on failure, and one left by a ``kill -9`` is removed by
-:func:`clean_stale_temps` the next time a writer holds that place.
+:func:`clean_stale_temps` the next time a writer holds that place. :func:`place_copy`
+puts an existing file at a path the same way (a hard link renamed into place, or a copy
+through :func:`atomic_write`).
 
 Failures of the machine (no space, read-only file system, permission denied) become an
 :class:`~plaid_cli.errors.EnvironmentFault` (exit code 4) naming the path and what to do.
@@ -18,6 +20,8 @@ import errno
 import json
 import os
 import re
+import secrets
+import shutil
 import socket
 import tempfile
 from contextlib import contextmanager
@@ -114,6 +118,40 @@ def write_text(path: Path | str, text: str) -> None:
 def write_json(path: Path | str, data: Any, **dumps_kwargs: Any) -> None:
     dumps_kwargs.setdefault("indent", 2)
     write_text(path, json.dumps(data, **dumps_kwargs))
+
+
+def place_copy(src: Path | str, path: Path | str) -> None:
+    """Put the file ``src`` at ``path`` atomically, ``src`` left as it is: a hard link made
+    under a temporary name beside ``path`` (no bytes copied) and renamed over it, or,
+    where the file system refuses links, a copy written by :func:`atomic_write`.
+
+    A missing ``src`` raises FileNotFoundError (the caller says what moved it); any other
+    failure an EnvironmentFault naming ``path``, whose earlier file is left unchanged."""
+    src, path = Path(src), Path(path)
+    ensure_folder(path.parent, path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
+    try:
+        try:
+            os.link(src, tmp)
+        except FileNotFoundError:
+            raise
+        except OSError:  # a file system without hard links (or across devices): copy
+            with open(src, "rb") as f_in:
+                atomic_write(path, lambda f: shutil.copyfileobj(f_in, f))
+            return
+        os.replace(tmp, path)
+        fsync_folder(path.parent)
+    except FileNotFoundError:
+        raise
+    except OSError as e:
+        raise fault(path, "write", e) from None
+    finally:
+        # also left by the rename when ``path`` already was this very file (two links of
+        # one file: rename does nothing)
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
 
 
 def temp_files_for(folder: Path, name: str | None = None) -> list[Path]:

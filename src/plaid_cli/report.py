@@ -716,7 +716,11 @@ def plot_curves(by: dict[str, list[RunSummary]], path: Path) -> None:
     for ax in list(axes.flat)[len(tasks):]:
         ax.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=90, metadata={"Software": None})
+    from . import fileio
+
+    # through the one atomic write: a reader never sees half a PNG
+    fileio.atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=90,
+                                                    metadata={"Software": None}))
     plt.close(fig)
 
 

@@ -639,21 +639,9 @@ def _move_aside(path: Path) -> Path:
 def _keep_previous(ckpt: Path, prev: Path) -> None:
     """Make ``prev`` the checkpoint now at ``ckpt`` before a new one replaces it: a hard
     link (no copy, and ``ckpt`` is never missing), or a copy where links are refused."""
-    tmp = prev.with_name(f".{prev.name}.{os.getpid()}.link{fileio.TEMP_SUFFIX}")
     try:
-        tmp.unlink(missing_ok=True)
-        try:
-            os.link(ckpt, tmp)
-        except OSError:  # a file system without hard links
-            fileio.write_bytes(prev, ckpt.read_bytes())
-            return
-        os.replace(tmp, prev)
-        tmp.unlink(missing_ok=True)  # left when prev already was this very file
-    except OSError as e:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:
-            pass
+        fileio.place_copy(ckpt, prev)
+    except FileNotFoundError as e:
         raise fileio.fault(prev, "write", e) from None
 
 

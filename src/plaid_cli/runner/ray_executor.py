@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from .. import fileio
 from ..errors import PlaidError
 from .steps import StepJob, run_step
 
@@ -178,9 +179,9 @@ def _prepare_scratch(w: Path, files: dict[str, Path], job: StepJob, state: dict[
             if job.resume:
                 for k, data in state.items():
                     if k in files:
-                        files[k].write_bytes(data)
-    marker.write_text(json.dumps({"token": token, "attempt": attempt, "pid": os.getpid(),
-                                  "node_id": node_id, "host": socket.gethostname()}))
+                        fileio.write_bytes(files[k], data)
+    fileio.write_json(marker, {"token": token, "attempt": attempt, "pid": os.getpid(),
+                               "node_id": node_id, "host": socket.gethostname()}, indent=None)
     return attempt
 
 
@@ -193,7 +194,7 @@ def _write_inputs(w: Path, job: StepJob, inputs: dict[str, bytes]) -> dict[str, 
         name = ref.split(":", 1)[1].replace("/", "_")
         p = src / (f"{name}{Path(job.refs[ref]).suffix}" if ref.startswith("step:")
                    else f"{i}-{name}")
-        p.write_bytes(data)
+        fileio.write_bytes(p, data)
         refs[ref] = str(p)
     return refs
 
@@ -255,12 +256,6 @@ class _Reporter:
 # ----------------------------------------------------------------------------------------
 # the executor (in the driver)
 # ----------------------------------------------------------------------------------------
-def _write_atomic(path: Path, data: bytes) -> None:
-    from .. import fileio
-
-    fileio.write_bytes(path, data)
-
-
 class RayExecutor:
     """The executor interface of :mod:`.execute` (``submit``, ``next_event``, ``stop``,
     ``close``) over Ray tasks."""
@@ -398,7 +393,7 @@ class RayExecutor:
         if out["kind"] in ("done", "interrupted"):
             # metrics first, the artifact last: a step is finished only once it is there
             for k in sorted(out["files"], key=lambda k: k == "artifact"):
-                _write_atomic(files[k], out["files"][k])
+                fileio.write_bytes(files[k], out["files"][k])
         if out["kind"] == "done":
             for k in ("checkpoint", "previous"):  # stale local checkpoints of this step
                 if k in files:

@@ -170,10 +170,9 @@ def _reuse(job: StepJob) -> dict[str, Any]:
     """Hard-link (or copy) another run's finished artifact with this fingerprint, and its
     metrics files, then check the bytes arrived intact."""
     import json
-    import os
-    import shutil
 
     from ..curriculum.plan import file_sha256
+    from ..fileio import place_copy
     from ..curriculum.specs import SPECS
 
     src, out = Path(job.reuse_from), Path(job.artifact)
@@ -188,24 +187,12 @@ def _reuse(job: StepJob) -> dict[str, Any]:
                 pairs.append((paths(src)[key], paths(out)[key]))
     pairs.append((src, out))
     for a, b in pairs:  # metrics first, the artifact last (a finished step has it)
-        tmp = b.with_name(f".{b.name}.{os.getpid()}.reuse.tmp")
-        tmp.unlink(missing_ok=True)
-        try:
-            try:
-                os.link(a, tmp)
-            except OSError:
-                shutil.copyfile(a, tmp)
-            os.replace(tmp, b)
+        try:  # a hard link renamed into place, or an atomic copy
+            place_copy(a, b)
         except FileNotFoundError:  # the other run moved it (kept a version) meanwhile
-            tmp.unlink(missing_ok=True)
             raise PlaidError(f"step {job.step_id}: the artifact to reuse from "
                              f"{job.reuse_label} moved while it was copied (that run "
                              "changed it); run again (or use --no-reuse)") from None
-        except OSError as e:
-            tmp.unlink(missing_ok=True)
-            from ..fileio import fault
-
-            raise fault(b, "write", e) from None
     want = rec.get("artifact_sha256")
     if want and file_sha256(out) != want:
         out.unlink(missing_ok=True)

@@ -183,7 +183,8 @@ LAYERS = {
     "sb3": FLOOR | {"sim"},
     "shipped": FLOOR,
     "runner": FLOOR | {"curriculum"},
-    "report": FLOOR,
+    "stats": FLOOR,
+    "report": FLOOR | {"stats"},
     "ui": FLOOR,
     "cli_args": FLOOR,
 }

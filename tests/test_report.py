@@ -93,9 +93,9 @@ def test_final_and_forgetting_tables_are_computed_from_the_records():
 
 def test_paper_rows_cover_all_five_tasks_when_the_runs_cover_two():
     md = report.tables([report.load_run(r) for r in _runs(FIXTURE)])
-    assert _row(_section(md, "Table 2"), "plaid (paper, 5 seeds)") == [
+    assert _row(_section(md, "Table 2"), "plaid (paper: PTD, its own reward scale, 5 seeds)") == [
         "0.891", "0.800", "0.666", "0.602", "0.529", "0.698", "—"]  # no IQM of the paper's
-    assert _row(_section(md, "Table 1"), "multitasker (paper, 5 seeds)") == [
+    assert _row(_section(md, "Table 1"), "multitasker (paper: PTD, its own reward scale, 5 seeds)") == [
         "-0.001", "-0.053", "-0.030", "0.119", "0.000", "0.009"]
 
 
@@ -329,3 +329,21 @@ def test_transfer_against_scratch_is_computed_from_the_learn_steps(tmp_path):
     assert cells[4] == ("— (only transfer reached 0.8: transfer on 2 of 2 seeds, "
                         "scratch on 0 of 2)")
     assert cells[5].startswith("speed: transfer better; result:")
+
+
+def test_what_was_run_is_read_from_the_runs_curriculum(tmp_path, monkeypatch):
+    """The 'What was run' table: learner, action form, budget tier and training episode
+    lengths from the curriculum file the index names, with the overrides it records."""
+    monkeypatch.chdir(ROOT)
+    ran = report._what_ran({"file": "curricula/plaid_long.yaml", "seed": 0, "overrides": []})
+    assert ran == {"learner": "ppo", "action": "reference", "budget": "hour",
+                   "episodes": "256 actions (8.5 s), 3,072 actions (102.4 s)"}
+    paper = report._what_ran({"file": "curricula/paper/plaid.yaml", "seed": 0,
+                              "overrides": ["--budget smoke"]})
+    assert paper["learner"] == "ptd" and paper["action"] == "none"
+    assert paper["budget"] == "smoke"
+    gone = report._what_ran({"file": str(tmp_path / "gone.yaml"), "seed": 0})
+    assert set(gone.values()) == {"not recorded"}
+    md = report.tables([report.load_run(ROOT / "models" / "plaid_reset_std" / "0")])
+    row = next(ln for ln in md.splitlines() if ln.startswith("| plaid_reset_std | "))
+    assert row.split(" | ")[1:5] == ["ppo", "reference", "hour", "256 actions (8.5 s)"]

@@ -115,6 +115,8 @@ class RunSummary:
     steps: dict[str, dict] = field(default_factory=dict)
     reward: str = "unknown"
     mixed: dict | None = None
+    #: learner, action form, budget, training episode length: :func:`_what_ran`
+    ran: dict[str, str] = field(default_factory=dict)
 
     def average(self, tasks: list[str]) -> float | None:
         vals = [self.final[t]["avg_reward"] for t in tasks if t in self.final]
@@ -147,6 +149,66 @@ def _reward_preset(run_dir: Path, data: dict) -> str:
     return "unknown"
 
 
+PAPER_LABEL = "paper: PTD, its own reward scale, 5 seeds"
+"""How the paper's rows are labelled: its learner, reward scale and seed count differ."""
+
+_UNKNOWN = "not recorded"
+
+
+def _what_ran(data: dict) -> dict[str, str]:
+    """What a run trained with, read from its curriculum file as its index names it (and
+    the overrides the index records): the learners of its learn steps, the action form of
+    its fresh networks, its budget tier and its training episode lengths. A file that is
+    gone or no longer compiles gives "not recorded"."""
+    from .curriculum import compile_curriculum, load_curriculum
+    from .curriculum.overrides import apply_overrides, parse_overrides
+    from .errors import ConfigError
+
+    out = dict.fromkeys(("learner", "action", "budget", "episodes"), _UNKNOWN)
+    file = data.get("file")
+    if not isinstance(file, str) or not Path(file).is_file():
+        return out
+    try:
+        cur = load_curriculum(file)
+        budget = [t.split(" ", 1)[1] for t in data.get("overrides") or []
+                  if t.startswith("--budget ")]
+        sets = [t.split(" ", 1)[1] for t in data.get("overrides") or []
+                if t.startswith("--set ")]
+        cur, per_step = apply_overrides(cur, parse_overrides(sets, budget[-1] if budget
+                                                             else None))
+        steps = compile_curriculum(cur, seed=data.get("seed"), step_overrides=per_step)
+    except (ConfigError, OSError, ValueError, IndexError):
+        return out
+    learns = [st for st in steps if st.kind == "learn"]
+    trains = [st for st in steps if st.kind in ("learn", "distill")]
+    out["learner"] = ", ".join(dict.fromkeys(st.params["learner"] for st in learns)) or "—"
+    fresh = [st for st in learns if st.params.get("from") is None]
+    forms = dict.fromkeys((st.params.get("network") or {}).get("action_prior", "reference")
+                          for st in fresh)
+    out["action"] = ", ".join(forms) if fresh else "inherited"
+    out["budget"] = str(cur.defaults.budget)
+    lengths = dict.fromkeys(int((st.params.get("settings") or {}).get("episode_steps", 256))
+                            for st in trains)
+    out["episodes"] = ", ".join(f"{n:,} actions ({n / 30:.1f} s)" for n in sorted(lengths))
+    return out
+
+
+def _ran_table(by: dict[str, list[RunSummary]]) -> list[str]:
+    """What each method's runs trained and were evaluated with."""
+    lines = ["| method | learner | action form | budget tier | training episodes | "
+             "evaluation |", "|---|---|---|---|---|---|"]
+    for method, rs in by.items():
+        cells = []
+        for key in ("learner", "action", "budget", "episodes"):
+            vals = list(dict.fromkeys(r.ran.get(key, _UNKNOWN) for r in rs))
+            cells.append(" / ".join(vals))
+        rows = [row for r in rs for row in r.final.values()]
+        evs = dict.fromkeys(f"{row['episodes']} x {row['seconds']:g} s, "
+                            f"{row.get('split', 'validation')} split" for row in rows)
+        lines.append(f"| {method} | " + " | ".join(cells) + f" | {' / '.join(evs) or '—'} |")
+    return lines
+
+
 def load_run(run_dir: Path) -> RunSummary:
     """Read one run record (index, evaluation, stored mixed evaluation) into a summary."""
     run_dir = Path(run_dir)
@@ -159,7 +221,8 @@ def load_run(run_dir: Path) -> RunSummary:
     data = read_index(idx)  # the run store's reader: a damaged index is a clear error
     steps = data["steps"]
     s = RunSummary(dir=run_dir, method=str(data.get("curriculum", run_dir.parent.name)),
-                   seed=data.get("seed"), steps=steps, reward=_reward_preset(run_dir, data))
+                   seed=data.get("seed"), steps=steps, reward=_reward_preset(run_dir, data),
+                   ran=_what_ran(data))
     for sid in _order(steps):
         rec = steps[sid]
         if not rec.get("finished"):
@@ -288,7 +351,7 @@ def _value_table(by, tasks, value, paper: dict, paper_avg: dict, digits: int = 3
                      + (f" {_iqm_cell(rs, tasks, value)} |" if iqm else ""))
         if method in paper:
             pv = [paper[method].get(t) for t in tasks]
-            lines.append(f"| {method} (paper, 5 seeds) | " + " | ".join(
+            lines.append(f"| {method} ({PAPER_LABEL}) | " + " | ".join(
                 "—" if v is None else f"{v:.3f}" for v in pv)
                 + f" | {paper_avg[method]:.3f} |" + (" — |" if iqm else ""))
     return lines
@@ -577,11 +640,20 @@ def tables(all_runs: list[RunSummary]) -> str:
     ev = next((row for r in runs for row in r.final.values()), None)
     setting = (f"{ev['episodes']} episodes x {ev['seconds']:g} s per task" if ev else
                "no evaluation")
+    splits = sorted({row.get("split", "validation") for r in runs for row in r.final.values()})
     out = [f"Reward preset: {', '.join(rewards)}. Final policy: the policy each run's "
-           f"`evaluate` step evaluated, {setting}, on the evaluation seed. Mean ± sample std "
-           "over seeds; a method's average is the mean over its seeds of the per-seed mean "
-           "over tasks.", "",
-           "### Final policy: average reward per task (Table 2)", ""]
+           f"`evaluate` step evaluated, {setting}, on the {' and '.join(splits) or 'validation'}"
+           " split. Mean ± sample std over seeds; a method's average is the mean over its "
+           "seeds of the per-seed mean over tasks. The paper's rows "
+           f"({PAPER_LABEL}) are quoted for orientation: its learner (PTD), reward scale, "
+           "budget and episode length are not plaid's.", "",
+           "### What was run", ""]
+    out += _ran_table(by)
+    out += ["", "Learner: of the learn steps (distillation is DAgger in every method). Action "
+            "form: `reference` adds the reference clip's pose to the network's output (not in "
+            "the paper), `none` outputs the PD targets themselves (the paper's form). Training "
+            "episodes: the time limit of the learn and distill steps' episodes.", "",
+            "### Final policy: average reward per task (Table 2)", ""]
     out += _value_table(by, tasks, _final, PAPER_FINAL, PAPER_AVERAGE["final"], iqm=True)
     out += ["", "IQM: the interquartile mean of a method's (seed, task) final rewards (the "
             "middle 50 % averaged, robust to one outlying seed), with a 95 % stratified "

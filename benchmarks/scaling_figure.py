@@ -234,7 +234,7 @@ def _eval_key(task: str, split: str, episodes: int, seconds: float, reward: str)
     return f"{task}|{split}|{episodes}x{seconds:g}s|{reward}"
 
 
-def evaluate_policy(results: Results, path: Path, tasks: list[str], split: str,
+def evaluate_policy(results: Results, path: Path, tasks: list[str], *, split: str,
                     episodes: int, seconds: float, reward: str, label: str) -> dict:
     """task -> evaluation entry of the policy at path (from the cache when there)."""
     from plaid_cli.policy import artifact
@@ -298,79 +298,88 @@ def _summary(per_seed: dict[str, dict[str, dict]], tasks: list[str]) -> dict:
 # the whole
 
 
-def build(models: Path, methods: list[str], out_dir: Path, split: str, episodes: int,
-          seconds: float, bins: int, command: str) -> dict:
+def _seed_info(r: report.RunSummary, sid: str, tasks: list[str], rows: list[dict],
+               results: Results, settings: dict) -> dict:
+    """One seed's part of a stage: the step, what it cost, its policy's evaluation."""
     from plaid_cli.runner.store import RunStore
 
+    rec = r.steps[sid]
+    # what the stage cost: the step, and the single-task experts it distilled that were
+    # trained for it (PLAID's transfer to the new task)
+    experts = [p for p in rec.get("parents") or []
+               if (r.steps.get(p) or {}).get("kind") == "learn"
+               and len(r.steps[p].get("tasks") or []) == 1]
+    store = RunStore(r.dir)
+    why = store.verify(sid)
+    info: dict = {"run": r.dir.as_posix(), "step": sid, "samples": rec.get("samples"),
+                  "expert_steps": experts,
+                  "expert_samples": sum(int(r.steps[p].get("samples") or 0) for p in experts),
+                  "curve": bool(rows), "policy": store.artifact_file(sid).as_posix(),
+                  "policy_committed": why is None}
+    if why is not None:
+        info["policy_missing"] = why
+        return info
+    reward = r.reward if r.reward != "unknown" else "paper"
+    ev = evaluate_policy(results, store.artifact_file(sid), tasks, reward=reward,
+                         label=f"{info['run']} {sid}", **settings)
+    own = rec.get("evaluation") or {}  # the step's own evaluation when it was trained
+    info["sha256"] = next(iter(ev.values()))["sha256"]
+    info["evaluation"] = {
+        t: {"avg_reward": _num(e["avg_reward"]), "avg_reward_se": _num(e["avg_reward_se"]),
+            "falls": e["falls"], "episodes": e["episodes"],
+            "at_training": _at_training(own.get(t), **settings)}
+        for t, e in ev.items()}
+    return info
+
+
+def _stage(method: str, runs: list[report.RunSummary], n: int, results: Results,
+           settings: dict, bins: int) -> dict | None:
+    """The n-task stage of a method over its runs; None where no run has one."""
+    steps = {r.dir: integration_steps(r) for r in runs}
+    have = [r for r in runs if n in steps[r.dir]]
+    if not have:
+        return None
+    tasks_sets = {tuple(r.steps[steps[r.dir][n]]["tasks"]) for r in have}
+    if len(tasks_sets) > 1:
+        raise PlaidError(f"{method}: the {n}-task stage holds other tasks in other seeds "
+                         f"({sorted(tasks_sets)}); compare like with like")
+    tasks = list(next(iter(tasks_sets)))
+    st: dict = {"tasks": tasks, "steps": sorted({steps[r.dir][n] for r in have}),
+                "seeds": {}}
+    rows_by_seed = {}
+    for r in have:
+        sid = steps[r.dir][n]
+        rows = [p["row"] for p in report.curve(r) if p["step"] == sid]
+        if rows:
+            rows_by_seed[str(r.seed)] = rows
+        st["seeds"][str(r.seed)] = _seed_info(r, sid, tasks, rows, results, settings)
+    st["curve_seeds"] = list(rows_by_seed)
+    st["eval_seeds"] = [s for s, i in st["seeds"].items() if i["policy_committed"]]
+    st["no_stage"] = [r.dir.as_posix() for r in runs if n not in steps[r.dir]]
+    if rows_by_seed:
+        st["curve"] = stage_curves(rows_by_seed, tasks, bins)
+    st["eval"] = _summary({s: st["seeds"][s]["evaluation"] for s in st["eval_seeds"]}, tasks)
+    return st
+
+
+def build(models: Path, methods: list[str], out_dir: Path, split: str, episodes: int,
+          seconds: float, bins: int, command: str) -> dict:
     split_seed(split)  # a ValueError naming the splits
     results = Results(out_dir / "scaling.json")
     data = results.data
     data.update(command=command, split=split, split_seed=SPLITS[split], episodes=episodes,
                 seconds=seconds, bins=bins, end_fraction=END_FRACTION, stages=list(STAGES))
     data["methods"] = {}
+    settings = {"split": split, "episodes": episodes, "seconds": seconds}
     for method in methods:
         runs = [report.load_run(d) for d in run_dirs(models, method)]
         m = data["methods"][method] = {"label": LABELS.get(method, method),
                                        "runs": [r.dir.as_posix() for r in runs],
                                        "stages": {}}
-        steps = {r.dir.as_posix(): integration_steps(r) for r in runs}
-        curves = {r.dir.as_posix(): report.curve(r) for r in runs}
         for n in STAGES:
-            have = [r for r in runs if n in steps[r.dir.as_posix()]]
-            if not have:
-                continue
-            names = {steps[r.dir.as_posix()][n] for r in have}
-            tasks_sets = {tuple(r.steps[steps[r.dir.as_posix()][n]]["tasks"]) for r in have}
-            if len(tasks_sets) > 1:
-                raise PlaidError(f"{method}: the {n}-task stage holds other tasks in other "
-                                 f"seeds ({sorted(tasks_sets)}); compare like with like")
-            tasks = list(next(iter(tasks_sets)))
-            st: dict = {"tasks": tasks, "steps": sorted(names), "seeds": {}}
-            rows_by_seed = {}
-            for r in have:
-                key, sid = r.dir.as_posix(), steps[r.dir.as_posix()][n]
-                rows = [p["row"] for p in curves[key] if p["step"] == sid]
-                rec = r.steps[sid]
-                # what the stage cost: the step, and the single-task experts it distilled
-                # that were trained for it (PLAID's transfer to the new task)
-                experts = [p for p in rec.get("parents") or []
-                           if (r.steps.get(p) or {}).get("kind") == "learn"
-                           and len(r.steps[p].get("tasks") or []) == 1]
-                info: dict = {"run": key, "step": sid, "samples": rec.get("samples"),
-                              "expert_steps": experts,
-                              "expert_samples": sum(int(r.steps[p].get("samples") or 0)
-                                                    for p in experts),
-                              "curve": bool(rows)}
-                if rows:
-                    rows_by_seed[str(r.seed)] = rows
-                store = RunStore(r.dir)
-                why = store.verify(sid)
-                info["policy"] = store.artifact_file(sid).as_posix()
-                info["policy_committed"] = why is None
-                if why is not None:
-                    info["policy_missing"] = why
-                else:
-                    reward = r.reward if r.reward != "unknown" else "paper"
-                    ev = evaluate_policy(results, store.artifact_file(sid), tasks, split,
-                                         episodes, seconds, reward, f"{key} {sid}")
-                    # the step's own evaluation when it was trained, for comparison
-                    own = rec.get("evaluation") or {}
-                    info["sha256"] = next(iter(ev.values()))["sha256"]
-                    info["evaluation"] = {
-                        t: {"avg_reward": _num(e["avg_reward"]),
-                            "avg_reward_se": _num(e["avg_reward_se"]),
-                            "falls": e["falls"], "episodes": e["episodes"],
-                            "at_training": _at_training(own.get(t), episodes, seconds, split)}
-                        for t, e in ev.items()}
-                st["seeds"][str(r.seed)] = info
-            st["curve_seeds"] = list(rows_by_seed)
-            st["eval_seeds"] = [s for s, i in st["seeds"].items() if i["policy_committed"]]
-            st["no_stage"] = [r.dir.as_posix() for r in runs if r not in have]
-            if rows_by_seed:
-                st["curve"] = stage_curves(rows_by_seed, tasks, bins)
-            st["eval"] = _summary({s: st["seeds"][s]["evaluation"] for s in st["eval_seeds"]},
-                                  tasks)
-            m["stages"][str(n)] = st
+            st = _stage(method, runs, n, results, settings, bins)
+            if st is not None:
+                m["stages"][str(n)] = st
     # only the evaluations some stage uses now (a changed policy's old ones go)
     used = {i["sha256"] for m in data["methods"].values() for st in m["stages"].values()
             for i in st["seeds"].values() if "sha256" in i}
@@ -390,12 +399,17 @@ def _ms(mean: float | None, spread: float | None) -> str:
     return f"{mean:.3f}" if spread is None else f"{mean:.3f} ± {spread:.3f}"
 
 
+def _seeds(seeds: list[str]) -> str:
+    if not seeds:
+        return "no seed"
+    return ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(seeds)
+
+
 def _seeds_line(method: str, st: dict) -> str:
     miss = [f"{s} ({i['policy_missing']}: `{i['policy']}`)" for s, i in st["seeds"].items()
             if not i["policy_committed"]]
-    line = (f"- {LABELS.get(method, method)}: curves over seeds "
-            f"{', '.join(st['curve_seeds']) or 'none'}; evaluated: seeds "
-            f"{', '.join(st['eval_seeds']) or 'none'}")
+    line = (f"- {LABELS.get(method, method)}: curves over {_seeds(st['curve_seeds'])}; "
+            f"evaluated: {_seeds(st['eval_seeds'])}")
     if miss:
         line += "; not evaluated: seed " + "; seed ".join(miss)
     if st.get("no_stage"):
@@ -460,7 +474,7 @@ def _overview(data: dict) -> list[str]:
             falls = sum(v["falls"] for v in e["tasks"].values())
             eps = sum(v["episodes"] for v in e["tasks"].values())
             cells.append(f"{_ms(e['average']['mean'], e['average']['std_over_seeds'])} "
-                         f"(falls {falls}/{eps}; seeds {', '.join(st['eval_seeds'])})")
+                         f"(falls {falls}/{eps}; {_seeds(st['eval_seeds'])})")
         out.append(f"| {LABELS.get(method, method)} | " + " | ".join(cells) + " |")
     return out
 
@@ -481,69 +495,75 @@ def _change(a: float, b: float) -> str:
     return "unchanged" if abs(d) < 0.0005 else f"{'up' if d > 0 else 'down'} {abs(d):.3f}"
 
 
+def _method_sentence(m: dict) -> str | None:
+    """A method's three stages in words; None unless all three were evaluated."""
+    sts = [m["stages"].get(str(n)) for n in STAGES]
+    if not all(st and st["eval"] for st in sts):
+        return None
+    avg = [st["eval"]["average"]["mean"] for st in sts]
+    falls = [sum(v["falls"] for v in st["eval"]["tasks"].values()) for st in sts]
+    eps = [sum(v["episodes"] for v in st["eval"]["tasks"].values()) for st in sts]
+    added = [st["tasks"][-1] for st in sts]
+    newest = ", ".join(f"{t} {st['eval']['tasks'][t]['avg_reward']:.3f}"
+                       for t, st in zip(added, sts))
+    last = sts[-1]["eval"]["tasks"]
+    worst = min(sts[-1]["tasks"], key=lambda t: last[t]["avg_reward"])
+    out = (f"{m['label']} (evaluated seeds {', '.join('/'.join(st['eval_seeds']) for st in sts)}"
+           f" at 3, 4, 5 tasks): the average over the tasks so far is {avg[0]:.3f}, "
+           f"{avg[1]:.3f}, {avg[2]:.3f} ({_change(avg[0], avg[1])} from 3 to 4 tasks, "
+           f"{_change(avg[1], avg[2])} from 4 to 5), with {falls[0]}/{eps[0]}, "
+           f"{falls[1]}/{eps[1]} and {falls[2]}/{eps[2]} falls; the task each stage added "
+           f"scores {newest}; at 5 tasks its lowest task is {worst} "
+           f"({last[worst]['avg_reward']:.3f}, {last[worst]['falls']}/{last[worst]['episodes']}"
+           " falls).")
+    if "curve" in sts[-1]:
+        c = sts[-1]["curve"]["end_of_training"]
+        lo = min(c, key=lambda t: c[t]["mean"] if c[t]["mean"] is not None else math.inf)
+        out += (f" In training, over the end of the 5-task stage, its lowest task is {lo} "
+                f"({c[lo]['mean']:.3f}).")
+    return out
+
+
+def _pair_sentence(m: dict, base: dict) -> str | None:
+    """The method minus MultiTasker, stage by stage, with a Welch interval over seeds."""
+    parts = []
+    for n in map(str, STAGES):
+        a, b = m["stages"].get(n), base["stages"].get(n)
+        if not (a and b and a["eval"] and b["eval"]):
+            continue
+        d = a["eval"]["average"]["mean"] - b["eval"]["average"]["mean"]
+        iv = report.welch_interval(list(a["eval"]["average"]["per_seed"].values()),
+                                   list(b["eval"]["average"]["per_seed"].values()))
+        na, nb = len(a["eval_seeds"]), len(b["eval_seeds"])
+        if iv is None:
+            sep = f"{na} vs {nb} seeds: no interval, one seed on a side"
+        else:
+            sep = (f"95 % Welch interval [{iv[1]:+.3f}, {iv[2]:+.3f}] at {na} vs {nb} seeds, "
+                   + ("which contains 0" if iv[1] <= 0 <= iv[2] else "which excludes 0"))
+        parts.append(f"{n} tasks {d:+.3f} ({sep})")
+    if not parts:
+        return None
+    return (f"{m['label']} minus MultiTasker, average over the tasks so far: "
+            + "; ".join(parts) + ".")
+
+
 def reading(data: dict) -> str:
-    """The page's reading, in words made from the numbers (nothing here is typed in)."""
-    out = []
-    stages = [str(n) for n in STAGES]
-    for method, m in data["methods"].items():
-        sts = [m["stages"].get(n) for n in stages]
-        if not all(st and st["eval"] for st in sts):
-            continue
-        avg = [st["eval"]["average"]["mean"] for st in sts]
-        falls = [sum(v["falls"] for v in st["eval"]["tasks"].values()) for st in sts]
-        eps = [sum(v["episodes"] for v in st["eval"]["tasks"].values()) for st in sts]
-        new = [st["tasks"][-1] for st in sts]
-        seeds = ["/".join(st["eval_seeds"]) for st in sts]
-        newest = ", ".join(f"{t} {st['eval']['tasks'][t]['avg_reward']:.3f}"
-                           for t, st in zip(new, sts))
-        worst = min(sts[-1]["tasks"], key=lambda t: sts[-1]["eval"]["tasks"][t]["avg_reward"])
-        w = sts[-1]["eval"]["tasks"][worst]
-        out.append(
-            f"{m['label']} (evaluated seeds {', '.join(seeds)} at 3, 4, 5 tasks): the average "
-            f"over the tasks so far is {avg[0]:.3f}, {avg[1]:.3f}, {avg[2]:.3f} "
-            f"({_change(avg[0], avg[1])} from 3 to 4 tasks, {_change(avg[1], avg[2])} from 4 "
-            f"to 5), with {falls[0]}/{eps[0]}, {falls[1]}/{eps[1]} and {falls[2]}/{eps[2]} "
-            f"falls; the task each stage added scores {newest}; at 5 tasks its lowest task "
-            f"is {worst} ({w['avg_reward']:.3f}, {w['falls']}/{w['episodes']} falls).")
-        if "curve" in sts[-1]:
-            c = sts[-1]["curve"]["end_of_training"]
-            lo = min(c, key=lambda t: c[t]["mean"] if c[t]["mean"] is not None else 9)
-            out[-1] += (f" In training, at the end of the 5-task stage, its lowest task is "
-                        f"{lo} ({c[lo]['mean']:.3f}).")
+    """The page's reading, in words made from the numbers (no figure is typed in)."""
+    out = ["The paper: \"when learning a fourth or more tasks the method [MultiTasker] "
+           "struggles\" and \"[PLAID] appears to scale better with respect to the number of "
+           "skills being integrated\". What these records give:"]
+    out += [s for m in data["methods"].values() if (s := _method_sentence(m))]
     base = data["methods"].get("multitasker")
-    for method, m in data["methods"].items():
-        if method == "multitasker" or base is None:
-            continue
-        parts = []
-        for n in stages:
-            a, b = m["stages"].get(n), base["stages"].get(n)
-            if not (a and b and a["eval"] and b["eval"]):
-                continue
-            d = a["eval"]["average"]["mean"] - b["eval"]["average"]["mean"]
-            iv = report.welch_interval(list(a["eval"]["average"]["per_seed"].values()),
-                                       list(b["eval"]["average"]["per_seed"].values()))
-            na, nb = len(a["eval_seeds"]), len(b["eval_seeds"])
-            if iv is None:
-                sep = f"{na} vs {nb} seeds: no interval (one seed on a side)"
-            else:
-                sep = (f"95 % Welch interval [{iv[1]:+.3f}, {iv[2]:+.3f}] at {na} vs {nb} "
-                       "seeds, " + ("which contains 0" if iv[1] <= 0 <= iv[2]
-                                    else "which excludes 0"))
-            parts.append(f"{n} tasks {d:+.3f} ({sep})")
-        if parts:
-            out.append(f"{m['label']} minus MultiTasker, average over the tasks so far: "
-                       + "; ".join(parts) + ".")
-    out.append("The paper says MultiTasker does well on three tasks and struggles from the "
-               "fourth on, and that PLAID scales better with the number of tasks; the figures "
-               "above are what these records give for that claim, the per-task tables below "
-               "say where the differences are, and with one to three evaluated seeds per "
-               "panel only a difference whose interval excludes 0 is more than seed noise.")
+    if base is not None:
+        out += [s for k, m in data["methods"].items()
+                if k != "multitasker" and (s := _pair_sentence(m, base))]
     return "\n\n".join(out)
 
 
-def markdown(data: dict) -> str:
-    split = data["split"]
-    out = [
+def _intro(data: dict) -> list[str]:
+    all_curves = all(set(st["curve_seeds"]) == set(st["seeds"])
+                     for m in data["methods"].values() for st in m["stages"].values())
+    return [
         "# Scaling with the number of tasks: MultiTasker against PLAID",
         "",
         "The counterpart of the paper's figure in its section \"Distilling Multiple "
@@ -559,19 +579,26 @@ def markdown(data: dict) -> str:
         "with the file; the black line is the mean over the stage's tasks. In a "
         "distillation the experts drive a share of the rollouts (dotted grey: "
         "`charts/expert_acted`), so its training reward is that of the mixture, not of the "
-        "student alone. The markers right of each panel are the stage's policy "
-        f"evaluated on every task so far ({data['episodes']} episodes x "
-        f"{data['seconds']:g} s per task, *{split}* split, terrain seeds from "
+        "student alone, until that share reaches 0. The markers right of each panel are "
+        f"the stage's policy evaluated on every task so far ({data['episodes']} episodes x "
+        f"{data['seconds']:g} s per task, *{data['split']}* split, terrain seeds from "
         f"{data['split_seed']:,}, the policy's mean action), one marker per evaluated seed, "
-        "with its standard error over the episodes.",
+        "with its standard error over the episodes. The x axes differ: a MultiTasker stage "
+        "is one learn step; a PLAID stage is one distillation, after a transfer to the new "
+        "task whose samples are not on its axis (the tables give both).",
         "",
         "## Which seeds each panel has",
         "",
-        "A curve needs the step's metrics file, an evaluation the step's policy file; "
-        "the repository holds the metrics of every step of every seed, but the policy "
-        "files of the stages only for the seeds listed as evaluated:",
+        "A curve needs the step's metrics file, an evaluation the step's policy file"
+        + ("; every seed's metrics files are in the repository, the stages' policy files "
+           "only for the seeds listed as evaluated:" if all_curves else ":"),
         "",
     ]
+
+
+def markdown(data: dict) -> str:
+    split = data["split"]
+    out = _intro(data)
     for n in STAGES:
         out.append(f"{n} tasks:")
         out.append("")
@@ -589,10 +616,8 @@ def markdown(data: dict) -> str:
                 "are also what each step evaluated when it was trained (`evaluation` in its "
                 "run's index.json, kept in the JSON as `at_training`). Of the "
                 f"{gap[0]} task evaluations that have one, {gap[1]} agree with it within "
-                f"0.0005 and the largest difference is {gap[2]:.3f}: evaluating the same "
-                "policy again today gives the same figures run after run, but not always "
-                "those recorded at training (the cause is not investigated here). The "
-                "tables show today's evaluation."]
+                f"0.0005 and the largest difference is {gap[2]:.3f} (the cause is not "
+                "investigated here). The tables show today's evaluation."]
     out += ["", "## What it shows", "", reading(data)]
     for n in STAGES:
         if not any(str(n) in m["stages"] for m in data["methods"].values()):
@@ -606,12 +631,49 @@ def markdown(data: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def _arr(v: list) -> np.ndarray:
+    return np.array([np.nan if a is None else a for a in v], dtype=float)
+
+
+def _panel(ax, label: str, n: int, st: dict, colours: dict) -> None:
+    """One stage: its curves, and its evaluations right of the curves' end."""
+    c = st["curve"]
+    x = np.array(c["x"], dtype=float) / 1e3
+    end = c["samples"] / 1e3
+    for t in st["tasks"]:
+        col = colours.get(t, "grey")
+        mean, sd = _arr(c["tasks"][t]["mean"]), _arr(c["tasks"][t]["std"])
+        ax.plot(x, mean, color=col, lw=1.0)
+        ax.fill_between(x, mean - sd, mean + sd, color=col, alpha=0.15, lw=0)
+    ax.plot(x, _arr(c["average"]["mean"]), color="black", lw=1.6)
+    if "expert_acted" in c:
+        ax.plot(x, _arr(c["expert_acted"]["mean"]), color="grey", lw=1.0, ls=":")
+    ax.axvline(end, color="grey", lw=0.6)
+    for k, s in enumerate(st["eval_seeds"]):
+        ev = st["seeds"][s]["evaluation"]
+        for t in st["tasks"]:
+            ax.errorbar(end * (1.04 + 0.05 * k), ev[t]["avg_reward"],
+                        yerr=ev[t]["avg_reward_se"], fmt="o", ms=3,
+                        color=colours.get(t, "grey"), lw=0.8)
+    ax.set_xlim(0, end * (1.04 + 0.05 * max(len(st["eval_seeds"]), 1)))
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{label}: {n} tasks\ncurves: seeds {','.join(st['curve_seeds'])}; "
+                 f"evaluated: seeds {','.join(st['eval_seeds']) or 'none'}", fontsize=8)
+    ax.tick_params(labelsize=7)
+
+
 def plot(data: dict, path: Path) -> None:
+    """Rows: methods; columns: 3, 4, 5 tasks. A palette PNG (a few times smaller than
+    matplotlib's RGBA at the same size)."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
+    from PIL import Image
 
     methods = list(data["methods"])
     colours = dict(zip(TASK_ORDER, plt.get_cmap("tab10").colors))
@@ -620,46 +682,17 @@ def plot(data: dict, path: Path) -> None:
     for row, method in enumerate(methods):
         m = data["methods"][method]
         for col, n in enumerate(STAGES):
-            ax = axes[row][col]
-            st = m["stages"].get(str(n))
+            ax, st = axes[row][col], m["stages"].get(str(n))
             if st is None or "curve" not in st:
                 ax.axis("off")
                 ax.text(0.5, 0.5, f"{m['label']}: no {n}-task stage", ha="center",
                         transform=ax.transAxes)
                 continue
-            c = st["curve"]
-            x = np.array(c["x"], dtype=float) / 1e3
-            end = c["samples"] / 1e3
-
-            def arr(v):
-                return np.array([np.nan if a is None else a for a in v], dtype=float)
-
-            for t in st["tasks"]:
-                col_t = colours.get(t, "grey")
-                mean, sd = arr(c["tasks"][t]["mean"]), arr(c["tasks"][t]["std"])
-                ax.plot(x, mean, color=col_t, lw=1.0)
-                ax.fill_between(x, mean - sd, mean + sd, color=col_t, alpha=0.15, lw=0)
-            ax.plot(x, arr(c["average"]["mean"]), color="black", lw=1.6)
-            if "expert_acted" in c:
-                ax.plot(x, arr(c["expert_acted"]["mean"]), color="grey", lw=1.0, ls=":")
-            ax.axvline(end, color="grey", lw=0.6)
-            for k, s in enumerate(st["eval_seeds"]):
-                ev = st["seeds"][s]["evaluation"]
-                xe = end * (1.04 + 0.05 * k)
-                for t in st["tasks"]:
-                    ax.errorbar(xe, ev[t]["avg_reward"], yerr=ev[t]["avg_reward_se"],
-                                fmt="o", ms=3, color=colours.get(t, "grey"), lw=0.8)
-            ax.set_xlim(0, end * (1.04 + 0.05 * max(len(st["eval_seeds"]), 1)))
-            ax.set_ylim(0, 1.02)
-            ax.grid(alpha=0.3)
-            ax.set_title(f"{m['label']}: {n} tasks\ncurves: seeds "
-                         f"{','.join(st['curve_seeds'])}; evaluated: seeds "
-                         f"{','.join(st['eval_seeds']) or 'none'}", fontsize=8)
+            _panel(ax, m["label"], n, st, colours)
             if row == len(methods) - 1:
                 ax.set_xlabel("samples of the stage (thousands)", fontsize=8)
             if col == 0:
                 ax.set_ylabel("average reward", fontsize=8)
-            ax.tick_params(labelsize=7)
     handles = [Line2D([], [], color=colours[t], lw=1.5, label=t) for t in TASK_ORDER]
     handles += [Line2D([], [], color="black", lw=1.6, label="mean over the stage's tasks"),
                 Line2D([], [], color="grey", lw=1.0, ls=":", label="share of actions by the "
@@ -669,15 +702,10 @@ def plot(data: dict, path: Path) -> None:
                              f"{data['seconds']:g} s), one per seed")]
     fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
-    import io
-
-    from PIL import Image
-
     buf = io.BytesIO()
     fig.savefig(buf, dpi=80, format="png")
     plt.close(fig)
     buf.seek(0)
-    # a palette image: a few times smaller than matplotlib's RGBA at the same size
     img = Image.open(buf).convert("RGB").quantize(colors=128, method=Image.Quantize.MEDIANCUT)
     out = io.BytesIO()
     img.save(out, format="png", optimize=True)

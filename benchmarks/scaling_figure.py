@@ -583,7 +583,11 @@ def _intro(data: dict) -> list[str]:
         f"the stage's policy evaluated on every task so far ({data['episodes']} episodes x "
         f"{data['seconds']:g} s per task, *{data['split']}* split, terrain seeds from "
         f"{data['split_seed']:,}, the policy's mean action), one marker per evaluated seed, "
-        "with its standard error over the episodes. The x axes differ: a MultiTasker stage "
+        "with its standard error over the episodes. The two measure different things: "
+        "training episodes explore and end at 256 actions (8.5 s), the evaluations act "
+        f"with the mean action for {data['seconds']:g} s, so a task a policy falls on "
+        "scores lower in them. "
+        "The x axes differ: a MultiTasker stage "
         "is one learn step; a PLAID stage is one distillation, after a transfer to the new "
         "task whose samples are not on its axis (the tables give both).",
         "",

@@ -25,12 +25,14 @@ Writes ``scaling.json`` (every number, the command, the evaluation settings),
 ``scaling.md`` (a table per stage and a reading) and ``scaling.png`` in ``--out-dir``.
 Evaluations are cached in the JSON under the policy's sha256 and its settings, and the
 JSON is rewritten after each one: a rerun (or a stopped run continued) evaluates only what
-is missing, and a policy whose bytes changed is evaluated afresh.
+is missing, and a policy whose bytes changed is evaluated afresh. Stdout: a JSON summary
+(the average over the tasks so far, per method and stage).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -183,8 +185,6 @@ class Results:
         self.path = path
         self.data: dict = {}
         if path.exists():
-            import json
-
             try:
                 self.data = json.loads(path.read_text())
             except (OSError, ValueError) as e:
@@ -203,8 +203,6 @@ def _leaf(v) -> bool:
 
 
 def _dump(v, ind: int) -> str:
-    import json
-
     if isinstance(v, list) and all(_leaf(x) for x in v):
         return json.dumps(v)
     if isinstance(v, dict) and all(_leaf(x) or isinstance(x, list) and all(map(_leaf, x))
@@ -750,7 +748,19 @@ def main(argv: list[str] | None = None) -> dict:
         plot(data, args.out_dir / "scaling.png")
     print(f"wrote {args.out_dir / 'scaling.json'}, scaling.md"
           + ("" if args.no_png else ", scaling.png"), file=sys.stderr)
+    print(dumps(headline(data)), end="")
     return data
+
+
+def headline(data: dict) -> dict:
+    """What stdout gets: per method and stage, the average over the tasks so far."""
+    return {"split": data["split"], "episodes": data["episodes"], "seconds": data["seconds"],
+            "average_over_tasks": {
+                method: {n: {"mean": st["eval"]["average"]["mean"],
+                             "std_over_seeds": st["eval"]["average"]["std_over_seeds"],
+                             "seeds": st["eval_seeds"]}
+                         for n, st in m["stages"].items() if st["eval"]}
+                for method, m in data["methods"].items()}}
 
 
 if __name__ == "__main__":

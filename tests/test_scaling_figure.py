@@ -104,13 +104,18 @@ def _main(models: Path, out: Path, *extra: str) -> dict:
                                 "--out-dir", str(out), *extra])
 
 
-def test_the_figure_holds_the_records_curves_and_todays_evaluations(records, tmp_path):
+def test_the_figure_holds_the_records_curves_and_todays_evaluations(records, tmp_path,
+                                                                    capsys):
     from plaid_cli.evaluate import SPLITS, evaluate
     from plaid_cli.policy import artifact
 
     out = tmp_path / "out"
     data = _main(records, out)
     assert data == json.loads((out / "scaling.json").read_text())
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["average_over_tasks"]["multitasker"] == {"3": {
+        "mean": data["methods"]["multitasker"]["stages"]["3"]["eval"]["average"]["mean"],
+        "std_over_seeds": None, "seeds": ["0"]}}
     assert (data["split"], data["split_seed"]) == ("validation", SPLITS["validation"])
     assert (data["episodes"], data["seconds"]) == (EPISODES, SECONDS)
     assert "--episodes 2" in data["command"]

@@ -127,11 +127,13 @@ def compute(
     """
     weights = cfg.resolved_weights() if weights is None else weights
     terms: dict[str, np.ndarray] = {}
-    # pose and joint-velocity errors include the root pitch as joint 0, as the original code
+    # pose and joint-velocity errors include the root pitch as joint 0, as the original code;
+    # weighted sums as add.reduce (numpy's pairwise order, the compiled step's too), not a
+    # matrix product, whose order is the BLAS kernel's and differs with the batch size
     dq = x.pose - x.ref_pose
-    pose_err = (dq * dq) @ POSE_WEIGHTS
+    pose_err = np.add.reduce(dq * dq * POSE_WEIGHTS, axis=1)
     dw = x.pose_vel - x.ref_pose_vel
-    vel_err = (dw * dw) @ POSE_WEIGHTS
+    vel_err = np.add.reduce(dw * dw * POSE_WEIGHTS, axis=1)
     terms["pose"] = np.exp(-cfg.pose_scale * pose_err)
     if cfg.preset == "paper":
         dv = x.com_vel[:, 0] - cfg.target_speed

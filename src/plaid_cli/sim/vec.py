@@ -10,7 +10,9 @@ own MjModel because each env's terrain heightfield lives in its model). A contro
 writes the PD targets, advances ``SUBSTEPS`` physics steps and computes the position and
 velocity stages at the new state (``mjSTAGE_VEL``, free on a persistent batch), so the
 observations, the reward and the fall sensors all describe the state the policy acts on
-next. Everything after the physics is vectorised numpy over the N envs.
+next. Everything after the physics runs in one call of compiled code (``kernel.py``,
+numba; ``kernel="compiled"``, the default) or, as its reference, as vectorised numpy over
+the N envs (``kernel="numpy"``); the two give bit-identical results.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from ..errors import SimulationError
+from ..errors import ConfigError, SimulationError
 from . import biped, observations as obs_mod, rewards, terrain as terrain_mod
 from .reference import reference_character, walk_clip
 from .tasks import TaskSpec, get_task
@@ -34,6 +36,23 @@ _NONE_STAGE = int(mujoco.mjtStage.mjSTAGE_NONE)
 MAX_QVEL = 100.0
 #: stop before the end of the terrain heightfield (m)
 TERRAIN_END_MARGIN = 5.0
+#: the implementations of the step after the physics (``VecBiped(kernel=...)``)
+KERNELS = ("compiled", "numpy")
+#: the environment variable that picks the implementation when the caller does not
+KERNEL_ENV = "PLAID_STEP_KERNEL"
+
+
+def resolve_kernel(kernel: str | None = None) -> str:
+    """The step implementation to use: ``kernel``, else ``$PLAID_STEP_KERNEL``, else
+    ``compiled``."""
+    name = kernel if kernel is not None else (os.environ.get(KERNEL_ENV) or "compiled")
+    if name not in KERNELS:
+        where = "kernel" if kernel is not None else f"${KERNEL_ENV}"
+        raise ConfigError(
+            f"{where} = {name!r} is not a step implementation; use 'compiled' (numba, the "
+            f"default) or 'numpy' (the vectorised reference it is tested against)"
+        )
+    return name
 
 
 def _finalize(feats: np.ndarray) -> np.ndarray:
@@ -100,6 +119,9 @@ class VecBiped:
         autoreset: reset finished envs inside ``step`` (training); off for the Gym env.
         random_init: start each episode at a random phase of the clip (else phase 0).
         nthread: MuJoCo batch threads (default: min(N, CPU count)).
+        kernel: the step after the physics: ``"compiled"`` (numba, ``kernel.py``) or
+            ``"numpy"`` (the vectorised reference); default ``$PLAID_STEP_KERNEL``, else
+            ``"compiled"``. Both give bit-identical results.
     """
 
     def __init__(
@@ -112,6 +134,7 @@ class VecBiped:
         autoreset: bool = True,
         random_init: bool = True,
         nthread: int | None = None,
+        kernel: str | None = None,
     ):
         if num_envs < 1:
             raise SimulationError(f"num_envs must be >= 1, got {num_envs}")
@@ -129,6 +152,7 @@ class VecBiped:
         self.max_steps = int(max_steps)
         self.autoreset = autoreset
         self.random_init = random_init
+        self.kernel = resolve_kernel(kernel)
 
         self.models = [biped.load_model() for _ in range(n)]
         terrain_mod.check_model(self.models[0])
@@ -158,6 +182,7 @@ class VecBiped:
         self.ep_return = np.zeros(n)
         self.rngs = [np.random.default_rng(seed + i) for i in range(n)]
         self._com_weights = self.ids.body_mass / self.ids.body_mass.sum()
+        self._k = self._prepare_kernel() if self.kernel == "compiled" else None
         self.reset_all()
 
     def _prepare_step(self) -> None:
@@ -178,6 +203,57 @@ class VecBiped:
         self._pose_v = _span(np.r_[ids.root_vpitch, ids.joint_dof])
         self._joint_q, self._joint_v = _span(ids.joint_qpos), _span(ids.joint_dof)
         self._bodies, self._falls = _span(ids.body), _span(ids.fall_sensor)
+
+    def _prepare_kernel(self):
+        """The compiled step's module and its constant arguments (``kernel.py``): the
+        indices, the constants and the reward settings as arrays, bound once."""
+        from . import kernel as K
+
+        ids, cfg, cols = self.ids, self.reward_cfg, self._ref_cols
+        preset = cfg.preset
+        ip = np.zeros(K.N_IP, dtype=np.int64)
+        ip[[K.RX, K.RZ]] = ids.root_x, ids.root_z
+        ip[K.ROOT_BODY] = 1  # the torso: the root of the tree, whose subtree com cvel is at
+        ip[K.PRESET] = K.PRESETS.index(preset)
+        ip[K.MAX_STEPS] = self.max_steps
+        ip[K.LOOP] = int(self.clip.loop)
+        ip[K.GRID] = self.ref.grid
+        at, sl = obs_mod.INDEX, obs_mod.SLICES
+        ip[K.O_RH], ip[K.O_SIN], ip[K.O_COS] = at["root_height"], at["phase.sin"], at["phase.cos"]
+        ip[K.O_POS], ip[K.O_VEL] = sl["body_pos"].start, sl["body_vel"].start
+        ip[K.O_TER] = sl["terrain"].start
+        ip[K.C_POSE], ip[K.C_POSE_VEL] = self._ref_pose.start, self._ref_pose_vel.start
+        if preset == "terrainrl":
+            ip[K.C_EE] = cols["end_effector"].start
+            ip[K.C_COMV], ip[K.C_RZ] = cols["com_vel"].start, cols["root_z"].start
+        fp = np.zeros(K.N_FP)
+        fp[K.Z0], fp[K.X_MIN], fp[K.DX] = biped.PELVIS_Z0, terrain_mod.X_MIN, terrain_mod.DX
+        fp[K.DURATION], fp[K.DT] = self.clip.duration, 1.0 / biped.CONTROL_HZ
+        fp[K.MAX_QVEL], fp[K.X_TRUNC] = MAX_QVEL, terrain_mod.X_MAX - TERRAIN_END_MARGIN
+        fp[K.S_POSE], fp[K.S_VEL], fp[K.S_TORQUE] = (
+            cfg.pose_scale, cfg.velocity_scale, cfg.torque_scale)
+        fp[K.S_JVEL] = (cfg.joint_velocity_scale if preset == "paper"
+                        else cfg.terrainrl_joint_velocity_scale)
+        fp[K.S_EE], fp[K.S_RH], fp[K.S_COM] = (
+            cfg.end_effector_scale, cfg.root_height_scale, cfg.com_velocity_scale)
+        fp[K.TARGET] = cfg.target_speed
+        names = K.TERMS[preset]
+        as_i = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        self._term_names = names
+        # rewards.compute sums weight x term in the order of the weights
+        self._kargs = dict(
+            ip=ip, fp=fp, bodies=as_i(ids.body),
+            pose_q=as_i(np.r_[ids.root_pitch, ids.joint_qpos]),
+            pose_v=as_i(np.r_[ids.root_vpitch, ids.joint_dof]),
+            falls=as_i(ids.fall_sensor), feet=as_i(ids.feet),
+            points=f64(obs_mod._GROUND_POINTS), low=f64(obs_mod.LOW), high=f64(obs_mod.HIGH),
+            pose_w=f64(rewards.POSE_WEIGHTS), com_w=f64(self._com_weights),
+            torque_lim=f64(biped.TORQUE_LIMIT), ref=f64(self.ref._stacked(self._ref_keys)[0]),
+            term_w=f64(list(self._weights.values())),
+            term_order=as_i([names.index(k) for k in self._weights]),
+        )
+        return K
 
     # ------------------------------------------------------------------ reset
     def seed(self, i: int, seed: int) -> None:
@@ -263,9 +339,17 @@ class VecBiped:
 
     def step(self, actions) -> StepResult:
         """Apply PD targets (N, 11) for one control step (1/30 s)."""
-        a = self._check_action(actions)  # finite, so maximum then minimum is np.clip
-        np.minimum(np.maximum(a, self.action_low, out=self._ctrl), self.action_high,
-                   out=self._ctrl)
+        if self._k is None:
+            a = self._check_action(actions)  # finite, so maximum then minimum is np.clip
+            np.minimum(np.maximum(a, self.action_low, out=self._ctrl), self.action_high,
+                       out=self._ctrl)
+        else:
+            a = actions
+            if not (isinstance(a, np.ndarray) and a.dtype.char in "fd"
+                    and a.shape == (self.num_envs, self.act_dim)):
+                a = self._check_action(actions)  # a clear error, or float64 PD targets
+            if not self._k.apply_actions(a, self.action_low, self.action_high, self._ctrl):
+                self._check_action(a)  # not finite: says which rows
         return self._finish(self._physics())
 
     def _physics(self) -> np.ndarray:
@@ -277,6 +361,27 @@ class VecBiped:
         return failed
 
     def _finish(self, failed: np.ndarray) -> StepResult:
+        if self._k is None:
+            return self._finish_numpy(failed)
+        n, k = self.num_envs, self._kargs
+        obs = np.empty((n, self.obs_dim), dtype=np.float32)
+        reward = np.empty(n)
+        terms = np.empty((len(self._term_names), n))
+        flags = np.empty((4, n), dtype=bool)
+        done = self._k.step(
+            self._qpos, self._qvel, self._xpos, self._xipos, self._cvel, self._subtree_com,
+            self._sensor, self._force, self.heights, self.clip_t0, self.steps,
+            self.ep_return, failed, k["ip"], k["fp"], k["bodies"], k["pose_q"], k["pose_v"],
+            k["falls"], k["feet"], k["points"], k["low"], k["high"], k["pose_w"], k["com_w"],
+            k["torque_lim"], k["ref"], k["term_w"], k["term_order"], obs, reward, terms, flags)
+        terminated, truncated, fall, unstable = flags
+        res = StepResult(obs, reward, terminated, truncated,
+                         dict(zip(self._term_names, terms)), fall, unstable)
+        if done:
+            self._end_episodes(res, terminated | truncated)
+        return res
+
+    def _finish_numpy(self, failed: np.ndarray) -> StepResult:
         self.steps += 1
 
         phase = self.clip.phase(self.clip_time())  # shared by the observation and reward
@@ -297,31 +402,40 @@ class VecBiped:
         res = StepResult(obs, reward, terminated, truncated, terms, fall, unstable)
         done = terminated | truncated
         if done.any():
-            # int32 ids are what mujoco.batch takes without converting them
-            ids = np.flatnonzero(done).astype(np.int32)
-            res.final_obs = obs
-            # plain Python numbers, read once per array rather than once per episode
-            rows = zip(ids.tolist(), self.ep_return[ids].tolist(), self.steps[ids].tolist(),
-                       root_x[ids].tolist(), fall[ids].tolist(), unstable[ids].tolist())
-            for i, ret, length, x, fell, exploded in rows:
-                res.episodes.append(
-                    {
-                        "env": i,
-                        "task": self.tasks[i].name,
-                        "return": ret,
-                        "length": length,
-                        "max_steps": self.max_steps,
-                        # every episode starts at x = 0
-                        "distance": x if not exploded else 0.0,
-                        "fall": fell,
-                        "unstable": exploded,
-                    }
-                )
-            if self.autoreset:
-                self._reset(ids)
-                res.obs = obs.copy()
-                res.obs[ids] = self.observe(ids)
+            self._end_episodes(res, done)
         return res
+
+    def _end_episodes(self, res: StepResult, done: np.ndarray) -> None:
+        """Record the finished envs' episodes and, with autoreset, restart them: ``obs``
+        becomes ``final_obs`` and ``res.obs`` a copy with the new episodes' rows."""
+        # int32 ids are what mujoco.batch takes without converting them
+        ids = np.flatnonzero(done).astype(np.int32)
+        obs = res.final_obs = res.obs
+        root_x = self._qpos[ids, self.ids.root_x]
+        # plain Python numbers, read once per array rather than once per episode
+        rows = zip(ids.tolist(), self.ep_return[ids].tolist(), self.steps[ids].tolist(),
+                   root_x.tolist(), res.fall[ids].tolist(), res.unstable[ids].tolist())
+        for i, ret, length, x, fell, exploded in rows:
+            res.episodes.append(
+                {
+                    "env": i,
+                    "task": self.tasks[i].name,
+                    "return": ret,
+                    "length": length,
+                    "max_steps": self.max_steps,
+                    # every episode starts at x = 0
+                    "distance": x if not exploded else 0.0,
+                    "fall": fell,
+                    "unstable": exploded,
+                }
+            )
+        if self.autoreset:
+            self._reset(ids)
+            res.obs = obs.copy()
+            if self._k is None:
+                res.obs[ids] = self.observe(ids)
+            else:
+                self._observe_into(ids, ids, res.obs)
 
     # ------------------------------------------------------------ observation
     def clip_time(self) -> np.ndarray:
@@ -346,8 +460,24 @@ class VecBiped:
     def observe(self, rows=None, phase: np.ndarray | None = None) -> np.ndarray:
         """The full observation (n, OBS_DIM) of the envs in rows (default all), float32:
         every feature group, in GROUP_ORDER (layout: ``observations.py``). ``phase`` (the
-        clip phases of those rows) skips recomputing it."""
-        return _finalize(self._features(rows, phase)[0])
+        clip phases of those rows) skips recomputing it (numpy path; the compiled one
+        computes it in passing)."""
+        if self._k is None:
+            return _finalize(self._features(rows, phase)[0])
+        ids = np.arange(self.num_envs, dtype=np.int32)
+        if rows is not None:
+            ids = ids[rows]  # numpy's indexing rules and errors (slices, masks, negatives)
+        ids = np.atleast_1d(ids)
+        out = np.empty((ids.shape[0], self.obs_dim), dtype=np.float32)
+        self._observe_into(ids, np.arange(ids.shape[0], dtype=np.int32), out)
+        return out
+
+    def _observe_into(self, rows: np.ndarray, dest: np.ndarray, out: np.ndarray) -> None:
+        """The compiled observations of envs ``rows`` (int32) into ``out[dest]``."""
+        k = self._kargs
+        self._k.observe(rows, dest, self._qpos, self._xipos, self._cvel, self._subtree_com,
+                        self.heights, self.clip_t0, self.steps, k["ip"], k["fp"], k["bodies"],
+                        k["points"], k["low"], k["high"], out)
 
     def _features(self, rows=None, phase: np.ndarray | None = None):
         """The observation of rows before its clipping (float64), and the body velocities
@@ -383,7 +513,12 @@ class VecBiped:
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         q, v, ids = self._qpos, self._qvel, self.ids
         ref, cols = self.ref.at_stacked(phase, self._ref_keys), self._ref_cols
-        com_vel = self._com_weights @ bvel  # (n, 2): mass-weighted mean of body velocities
+        # (n, 2): the mass-weighted mean of the body velocities, each component summed in
+        # numpy's pairwise order (as the compiled step does; a matrix product's order is
+        # the BLAS kernel's)
+        w = self._com_weights
+        com_vel = np.stack([np.add.reduce(bvel[..., 0] * w, axis=1),
+                            np.add.reduce(bvel[..., 1] * w, axis=1)], axis=1)
         x = rewards.RewardInputs(
             pose=q[:, self._pose_q], pose_vel=v[:, self._pose_v],
             ref_pose=ref[:, self._ref_pose], ref_pose_vel=ref[:, self._ref_pose_vel],

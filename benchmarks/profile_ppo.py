@@ -19,9 +19,12 @@ the instances (the code that runs is the training code, unchanged):
 - ``update``: the minibatch epochs and the input normaliser's update;
 - ``other``: what is left of each iteration (GAE, metrics).
 
-Each part's seconds and share of the timed wall-clock. Usage:
+Each part's seconds and share of the timed wall-clock. ``--kernels compiled numpy``
+profiles once per implementation of the env's step after the physics
+(``VecBiped(kernel=...)``), one after the other, and prints ``{"runs": [...]}``. Usage:
 
     python benchmarks/profile_ppo.py [--seconds 30] [--warmup 5] [--num-envs 32] [--seed 0]
+        [--kernels compiled numpy]
 
 To compare two versions of the code, run this file against each one's sources
 (``PYTHONPATH=<other checkout>/src python benchmarks/profile_ppo.py``).
@@ -44,7 +47,7 @@ import torch  # noqa: E402
 import plaid_cli  # noqa: E402
 from plaid_cli.learn.ppo import PPO, PPOSettings  # noqa: E402
 from plaid_cli.policy.networks import ActorCritic, NetworkSpec  # noqa: E402
-from plaid_cli.sim.vec import VecBiped  # noqa: E402
+from plaid_cli.sim.vec import KERNELS, VecBiped  # noqa: E402
 
 
 class Clock:
@@ -79,14 +82,15 @@ class Clock:
         setattr(obj, attr, timed)
 
 
-def profile(seconds: float, warmup: float, num_envs: int | None, seed: int) -> dict:
+def profile(seconds: float, warmup: float, num_envs: int | None, seed: int,
+            kernel: str | None = None) -> dict:
     overrides = {"target_kl": None}
     if num_envs is not None:
         overrides["num_envs"] = num_envs
     s = PPOSettings(**overrides)
     torch.manual_seed(seed)
     torch.set_num_threads(1)  # rollouts; PPO switches to update_threads for updates
-    env = VecBiped(s.num_envs, "flat", seed=seed)
+    env = VecBiped(s.num_envs, "flat", seed=seed, kernel=kernel)
     policy = ActorCritic(NetworkSpec(features=("character",), hidden=(512, 256)))
     learner = PPO(policy, env, s, seed=seed)
     clock = Clock()
@@ -130,6 +134,7 @@ def profile(seconds: float, warmup: float, num_envs: int | None, seed: int) -> d
         "machine": {"cpus": os.cpu_count(), "machine": platform.machine(),
                     "torch": torch.__version__, "mujoco": mujoco.__version__},
         "plaid_cli": getattr(plaid_cli, "__version__", None),
+        "kernel": env.kernel,
         "settings": {"num_envs": s.num_envs, "horizon": s.horizon, "epochs": s.epochs,
                      "minibatch": s.minibatch, "seconds": seconds, "warmup_s": warmup,
                      "seed": seed},
@@ -152,8 +157,12 @@ def main() -> None:
     ap.add_argument("--warmup", type=float, default=5.0)
     ap.add_argument("--num-envs", type=int, default=None, help="default: PPOSettings'")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kernels", nargs="+", default=None, choices=list(KERNELS),
+                    help="env step implementations to profile, one run each "
+                         "(default: VecBiped's)")
     a = ap.parse_args()
-    print(json.dumps(profile(a.seconds, a.warmup, a.num_envs, a.seed), indent=2))
+    runs = [profile(a.seconds, a.warmup, a.num_envs, a.seed, k) for k in (a.kernels or [None])]
+    print(json.dumps(runs[0] if len(runs) == 1 else {"runs": runs}, indent=2))
 
 
 if __name__ == "__main__":

@@ -15,6 +15,11 @@
     or lying), which cost differently; (a0) is the same replay of (b0)'s physics;
 (c) the Gymnasium env stepped one at a time (``gym.make``), random actions.
 
+``--kernels compiled numpy`` measures (b), (b0) and their replays once for each
+implementation of the step after the physics (``VecBiped(kernel=...)``: the compiled
+step and its numpy reference), in the same rounds; the top-level figures are the first
+kernel's, and ``by_kernel`` holds each one's.
+
 Control steps/s for each (one control step = 1/30 s of simulated time = 20 physics
 steps) and the ratios (b)/(a), (b)/(a2) and (b0)/(a0).
 
@@ -25,7 +30,7 @@ replay of the physics it just did. Every measure thus sees the same stretches of
 machine's time, and each replay the minute its pipeline ran in. Usage:
 
     python benchmarks/sim_throughput.py [--task flat] [--envs 8 16 32] [--seconds 5]
-        [--rounds 5]
+        [--rounds 5] [--kernels compiled numpy]
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ import torch  # noqa: E402
 import plaid_cli.sim  # noqa: E402,F401  (registers the env ids)
 from plaid_cli.sim import biped  # noqa: E402
 from plaid_cli.sim.tasks import env_id  # noqa: E402
-from plaid_cli.sim.vec import VecBiped  # noqa: E402
+from plaid_cli.sim.vec import KERNELS, VecBiped  # noqa: E402
 from common import PhysicsRecorder, Replayer  # noqa: E402  (benchmarks/common.py)
 
 
@@ -94,9 +99,9 @@ class Measure:
 class Pipeline(Measure):
     """(b) with ``policy``, else (b0): the actions come from a pool drawn beforehand."""
 
-    def __init__(self, n: int, task: str, policy: bool = True):
+    def __init__(self, n: int, task: str, policy: bool = True, kernel: str | None = None):
         self.n = n
-        self.env = env = VecBiped(n, task, seed=0)
+        self.env = env = VecBiped(n, task, seed=0, kernel=kernel)
         self.rec = PhysicsRecorder(env)
         self.mid = (env.action_low + env.action_high) / 2
         self.half = (env.action_high - env.action_low) / 2
@@ -154,17 +159,28 @@ def single_gym(task: str, seconds: float) -> dict:
     return {"steps_per_s": steps / (time.perf_counter() - t0)}
 
 
-def measure(n: int, task: str, seconds: float, rounds: int) -> dict:
-    """(a), (b), (b0) and the replays, in turns (module docstring)."""
-    b, b0 = Pipeline(n, task), Pipeline(n, task, policy=False)
-    b.run(min(1.0, seconds / rounds))  # untimed: the mean episode length sets (a)'s period
-    period = b.mean_episode_length if b.episodes else 32
-    b.steps = b.seconds = b.episodes = b.ep_len = 0
-    b.rec.start()
+def measure(n: int, task: str, seconds: float, rounds: int,
+            kernels: tuple[str, ...] = ("compiled",)) -> dict:
+    """(a), (b), (b0) and the replays, in turns (module docstring); (b), (b0) and their
+    replays once per kernel."""
+    pipes = {k: (Pipeline(n, task, kernel=k), Pipeline(n, task, policy=False, kernel=k))
+             for k in kernels}
+    warm = min(1.0, seconds / rounds)
+    first = pipes[kernels[0]][0]
+    # untimed: the first pipeline's mean episode length sets (a)'s period; every pipeline
+    # runs a little first (its compiled code loaded, its first resets done)
+    for pair in pipes.values():
+        for m in pair:
+            m.run(warm if m is first else min(0.2, warm))
+    period = first.mean_episode_length if first.episodes else 32
+    for pair in pipes.values():
+        for m in pair:
+            m.steps = m.seconds = m.episodes = m.ep_len = 0
+            m.rec.start()
     a = PhysicsBound(n, task, period)
     flat = task == "flat"  # a replay meets the recorded ground only where it is the same
     # each pipeline with the replay of its physics (none off flat ground)
-    pairs = [(m, Replayer(n, task) if flat else None) for m in (b, b0)]
+    pairs = [(m, Replayer(n, task) if flat else None) for pair in pipes.values() for m in pair]
     piece = seconds / rounds
     for _ in range(rounds):
         a.run(piece)
@@ -179,21 +195,26 @@ def measure(n: int, task: str, seconds: float, rounds: int) -> dict:
     def ratio(x, y) -> float | None:
         return round(x.steps_per_s / y.steps_per_s, 3) if y is not None else None
 
-    (_, a2), (_, a0) = pairs
-    out = {
-        "envs": n,
-        "a_physics_steps_per_s": rate(a),
-        "b_pipeline_steps_per_s": rate(b),
-        "ratio_b_over_a": ratio(b, a),
-        "mean_episode_length": round(b.mean_episode_length, 1),
-        "a2_replay_steps_per_s": rate(a2) if a2 else None,
-        "ratio_b_over_a2": ratio(b, a2),
-        "b0_env_steps_per_s": rate(b0),
-        "b0_mean_episode_length": round(b0.mean_episode_length, 1),
-        "a0_replay_steps_per_s": rate(a0) if a0 else None,
-        "ratio_b0_over_a0": ratio(b0, a0),
-    }
-    for m in (a, b, b0, a2, a0):
+    replay = dict(pairs)
+    by_kernel = {}
+    for k, (b, b0) in pipes.items():
+        a2, a0 = replay[b], replay[b0]
+        by_kernel[k] = {
+            "b_pipeline_steps_per_s": rate(b),
+            "ratio_b_over_a": ratio(b, a),
+            "mean_episode_length": round(b.mean_episode_length, 1),
+            "a2_replay_steps_per_s": rate(a2) if a2 else None,
+            "ratio_b_over_a2": ratio(b, a2),
+            "b0_env_steps_per_s": rate(b0),
+            "b0_mean_episode_length": round(b0.mean_episode_length, 1),
+            "a0_replay_steps_per_s": rate(a0) if a0 else None,
+            "ratio_b0_over_a0": ratio(b0, a0),
+        }
+    out = {"envs": n, "kernel": kernels[0], "a_physics_steps_per_s": rate(a),
+           **by_kernel[kernels[0]]}
+    if len(kernels) > 1:
+        out["by_kernel"] = by_kernel
+    for m in (a, *replay, *replay.values()):
         if m is not None:
             m.env.close()
     return out
@@ -205,6 +226,8 @@ def main() -> None:
     ap.add_argument("--envs", type=int, nargs="+", default=[8, 16, 32])
     ap.add_argument("--seconds", type=float, default=5.0, help="timed seconds of each measure")
     ap.add_argument("--rounds", type=int, default=5, help="turns the seconds are split into")
+    ap.add_argument("--kernels", nargs="+", default=["compiled"], choices=list(KERNELS),
+                    help="step implementations to measure (b) and (b0) with, side by side")
     args = ap.parse_args()
     torch.set_num_threads(1)
     out = {
@@ -217,7 +240,9 @@ def main() -> None:
         "physics_hz": biped.PHYSICS_HZ,
         "seconds": args.seconds,
         "rounds": args.rounds,
-        "results": [measure(n, args.task, args.seconds, args.rounds) for n in args.envs],
+        "kernels": args.kernels,
+        "results": [measure(n, args.task, args.seconds, args.rounds, tuple(args.kernels))
+                    for n in args.envs],
     }
     out["c_gym_single_steps_per_s"] = round(single_gym(args.task, args.seconds)["steps_per_s"], 1)
     print(json.dumps(out, indent=2))

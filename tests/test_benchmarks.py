@@ -139,3 +139,20 @@ def test_sim_throughput_reports_every_measure():
         assert row[f"{key}_steps_per_s"] > 0, key
     assert row["ratio_b_over_a2"] > 0 and row["ratio_b0_over_a0"] > 0
     assert row["mean_episode_length"] > 0
+
+
+def test_sim_throughput_measures_each_kernel_side_by_side():
+    import sim_throughput  # benchmarks/sim_throughput.py
+
+    row = sim_throughput.measure(3, "flat", seconds=0.4, rounds=2, kernels=("compiled", "numpy"))
+    assert set(row["by_kernel"]) == {"compiled", "numpy"} and row["kernel"] == "compiled"
+    for k, m in row["by_kernel"].items():
+        assert m["b0_env_steps_per_s"] > 0 and m["ratio_b0_over_a0"] > 0, k
+    assert row["b0_env_steps_per_s"] == row["by_kernel"]["compiled"]["b0_env_steps_per_s"]
+
+
+def test_profile_ppo_runs_on_the_kernel_it_is_given():
+    import profile_ppo  # benchmarks/profile_ppo.py
+
+    out = profile_ppo.profile(seconds=0.2, warmup=0.0, num_envs=2, seed=0, kernel="numpy")
+    assert out["kernel"] == "numpy" and out["env_steps"] > 0

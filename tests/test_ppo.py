@@ -73,3 +73,33 @@ def test_ppo_iterate_is_reproducible_and_changes_the_policy():
         return torch.cat([p.detach().flatten() for p in after])
 
     assert torch.equal(run(), run())
+
+
+@pytest.mark.parametrize("num_envs", [16, 3])
+def test_bulk_exploration_noise_is_the_per_step_stream(num_envs, monkeypatch):
+    """PPO draws a collection's noise at once where (N x 11 a multiple of 16) that gives
+    the per-step draws' numbers and generator state: the same policy after an update
+    either way, and the same generator state (the minibatches' permutations come next).
+    At other N it draws per step, as before."""
+    def run(bulk: bool):
+        torch.manual_seed(0)
+        env = VecBiped(num_envs, "flat", seed=3)
+        pol = ActorCritic(NetworkSpec(hidden=(32, 16)))
+        ppo = PPO(pol, env, PPOSettings(num_envs=num_envs, horizon=8, minibatch=32,
+                                        epochs=2), seed=1)
+        if not bulk:  # what _draw_noise does at sizes it cannot draw in bulk
+            def per_step(self, steps):
+                self._std, self._noise = self.policy.std().detach(), None
+            monkeypatch.setattr(PPO, "_draw_noise", per_step)
+        seen = []
+        act = ppo._act
+        ppo._act = lambda obs: seen.append(ppo._noise is not None) or act(obs)
+        ppo.iterate()
+        monkeypatch.undo()
+        return torch.cat([p.detach().flatten() for p in pol.parameters()]), \
+            ppo.generator.get_state(), seen
+
+    p_bulk, g_bulk, used = run(True)
+    p_step, g_step, _ = run(False)
+    assert all(used) == (num_envs * 11 % 16 == 0) and len(used) == 8
+    assert torch.equal(p_bulk, p_step) and torch.equal(g_bulk, g_step)

@@ -76,13 +76,36 @@ class PPO(Learner):
     def value_scale(settings: PPOSettings) -> float:
         return 1.0  # the critic regresses returns of the reward as it is
 
+    #: the exploration noise of one collection, drawn in bulk (``_draw_noise``), one
+    #: (N, ACT_DIM) slice per step, and the std it is scaled by (fixed while collecting)
+    _noise = None
+    _std = None
+
+    def _draw_noise(self, steps: int) -> None:
+        """Draw the collection's noise at once where that is the per-step draws' stream.
+
+        torch's CPU normal sampler fills blocks of 16 numbers and redoes a last, partial
+        block, so ``steps`` draws of N x ACT_DIM numbers are one draw of all of them, to
+        the bit and with the generator left in the same state, exactly when N x ACT_DIM
+        is a multiple of 16 (N = 16, 32, 48, ... with 11 joints). Other sizes keep one
+        draw per step: the random stream, and so every result, is the same either way.
+        """
+        n, a = self.env.num_envs, self.env.act_dim
+        self._std = self.policy.std().detach()
+        self._noise = (iter(torch.randn((steps, n, a), generator=self.generator))
+                       if (n * a) % 16 == 0 else None)
+
     def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, tuple]:
         """A sample of the policy's Gaussian, with its mean (for the log-probability, taken
         once per rollout) and the critic's values of ``obs``: one pass of the inputs for
         both networks."""
         mean, value = self.policy.mean_and_value(obs)
-        noise = torch.randn(mean.shape, generator=self.generator)
-        return mean + self.policy.std() * noise, (mean, value)
+        if self._noise is not None:
+            noise = next(self._noise)
+        else:
+            noise = torch.randn(mean.shape, generator=self.generator)
+        std = self._std if self._std is not None else self.policy.std()
+        return mean + std * noise, (mean, value)
 
     def iterate(self) -> dict[str, float]:
         s: PPOSettings = self.settings
@@ -95,15 +118,21 @@ class PPO(Learner):
         def record(step: Step) -> None:
             t, r = step.t, step.result
             mean_buf[t], val_buf[t] = step.info
-            rew = torch.as_tensor(r.reward, dtype=torch.float32)
-            if r.truncated.any():  # time limit: the episode would go on; bootstrap
-                idx = np.flatnonzero(r.truncated)
-                fin = torch.as_tensor(r.final_obs[idx])
-                rew[idx] += s.gamma * pol.value(fin)
-            rew_buf[t] = rew
-            done_buf[t] = torch.as_tensor(r.done, dtype=torch.float32)
+            rew = rew_buf[t]
+            rew.copy_(torch.from_numpy(r.reward))  # float32, rounded as as_tensor rounds
+            if r.final_obs is not None:
+                if r.truncated.any():  # time limit: the episode would go on; bootstrap
+                    idx = np.flatnonzero(r.truncated)
+                    fin = torch.from_numpy(r.final_obs[idx])
+                    rew[idx] += s.gamma * pol.value(fin)
+                done_buf[t].copy_(torch.from_numpy(r.terminated | r.truncated))
+            # (no episode ended: done_buf[t] keeps its zeros)
 
-        seen = self.rollout.collect(T, self._act, record)
+        self._draw_noise(T)
+        try:
+            seen = self.rollout.collect(T, self._act, record)
+        finally:
+            self._noise = self._std = None
         with torch.no_grad():
             last_value = pol.value(self.rollout.obs)
             # the behaviour policy's log-probabilities, for the whole rollout at once (the

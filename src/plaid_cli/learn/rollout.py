@@ -5,8 +5,13 @@ finished episodes since the last log row (:class:`EpisodeStats`). ``collect(step
 record)`` steps every env ``steps`` times: ``act(obs)`` chooses the normalised actions
 (the learner's exploration, with its own random stream) and ``record(step)`` takes each
 step's transition (PPO's rollout tensors, PTD's replay buffer; distillation labels its
-aggregate in ``act``, before the step). Collection runs without autograd, on the torch
-threads the caller set (one: MuJoCo's threads need the cores).
+aggregate in ``act``, before the step). Collection runs in ``torch.inference_mode`` (no
+autograd records, no version counters: cheaper per call than ``no_grad``) on the torch
+threads the caller set (one: MuJoCo's threads need the cores). Its outputs (``Collected``)
+are allocated outside it, so they are ordinary tensors that updates can train on; a
+tensor that ``act`` or ``record`` makes and keeps is an inference tensor, readable
+anywhere but not writable in place outside inference mode (the learners copy what they
+keep into their own buffers).
 """
 
 from __future__ import annotations
@@ -89,19 +94,19 @@ class Rollout:
         self.obs = torch.as_tensor(env.observe())  # what the next step acts on
         self.stats = EpisodeStats()
 
-    @torch.no_grad()
     def collect(self, steps: int, act: Act, record: Callable[[Step], None]) -> Collected:
         """Step every env ``steps`` times, handing each step to ``record``."""
         env = self.env
-        seen = Collected(torch.zeros((steps, env.num_envs, env.obs_dim)),
-                         torch.zeros((steps, env.num_envs, env.act_dim)))
+        seen = Collected(torch.empty((steps, env.num_envs, env.obs_dim)),
+                         torch.empty((steps, env.num_envs, env.act_dim)))
         obs = self.obs
-        for t in range(steps):
-            a, info = act(obs)
-            r = env.step(self.policy.to_env(a).numpy())
-            seen.obs[t], seen.action[t] = obs, a
-            self.stats.add(r.episodes)
-            record(Step(t, obs, a, info, r))
-            obs = torch.as_tensor(r.obs)
+        with torch.inference_mode():
+            for t in range(steps):
+                a, info = act(obs)
+                r = env.step(self.policy.to_env(a).numpy())
+                seen.obs[t], seen.action[t] = obs, a
+                self.stats.add(r.episodes)
+                record(Step(t, obs, a, info, r))
+                obs = torch.from_numpy(r.obs)
         self.obs = obs
         return seen

@@ -220,38 +220,43 @@ def _finalize(feats, low, high, out):
 
 
 @_jit
-def _reward(i, q, v, xpos, force, phase, under, bvel, rx, pz, ip, fp, pose_q, pose_v, feet,
-            pose_w, com_w, torque_lim, ref, term_w, term_order, terms, buf):
-    """``rewards.compute`` for env i: its terms into ``terms[:, i]``; returns the total."""
+def _ref_index(phase, ip):
+    """``ReferenceCharacter.at_stacked``'s grid rows and weight at ``phase``."""
     g = ip[GRID]
     if ip[LOOP]:
         x = _mod1(phase) * g
         fl = math.floor(x)
         i0 = int(fl) % g
-        i1 = (i0 + 1) % g
-        w = x - fl
-    else:
-        p = phase
-        if p < 0.0:
-            p = 0.0
-        if p > 1.0:
-            p = 1.0
-        x = p * g
-        i0 = min(int(math.floor(x)), g - 1)
-        i1 = i0 + 1
-        w = x - i0
+        return i0, (i0 + 1) % g, x - fl
+    p = phase
+    if p < 0.0:
+        p = 0.0
+    if p > 1.0:
+        p = 1.0
+    x = p * g
+    i0 = min(int(math.floor(x)), g - 1)
+    return i0, i0 + 1, x - i0
+
+
+@_jit
+def _weighted_error(x, i, idx, ref, i0, i1, w, c, weights, buf):
+    """sum_j weights[j] * (x[i, idx[j]] - the reference's column c + j)^2, pairwise."""
+    n = idx.shape[0]
     w1 = 1.0 - w
-    n = pose_q.shape[0]
-    c = ip[C_POSE]
     for j in range(n):
-        d = q[i, pose_q[j]] - (w1 * ref[i0, c + j] + w * ref[i1, c + j])
-        buf[j] = d * d * pose_w[j]
-    pose_err = _pairwise(buf, n)
-    c = ip[C_POSE_VEL]
-    for j in range(n):
-        d = v[i, pose_v[j]] - (w1 * ref[i0, c + j] + w * ref[i1, c + j])
-        buf[j] = d * d * pose_w[j]
-    vel_err = _pairwise(buf, n)
+        d = x[i, idx[j]] - (w1 * ref[i0, c + j] + w * ref[i1, c + j])
+        buf[j] = d * d * weights[j]
+    return _pairwise(buf, n)
+
+
+@_jit
+def _reward(i, q, v, xpos, force, phase, under, bvel, rx, pz, ip, fp, pose_q, pose_v, feet,
+            pose_w, com_w, torque_lim, ref, term_w, term_order, terms, buf):
+    """``rewards.compute`` for env i: its terms into ``terms[:, i]``; returns the total."""
+    i0, i1, w = _ref_index(phase, ip)
+    w1 = 1.0 - w
+    pose_err = _weighted_error(q, i, pose_q, ref, i0, i1, w, ip[C_POSE], pose_w, buf)
+    vel_err = _weighted_error(v, i, pose_v, ref, i0, i1, w, ip[C_POSE_VEL], pose_w, buf)
     nb = bvel.shape[0]
     for k in range(nb):
         buf[k] = bvel[k, 0] * com_w[k]

@@ -39,7 +39,9 @@ import numpy as np
 RX, RZ, ROOT_BODY, PRESET, MAX_STEPS, LOOP, GRID = 0, 1, 2, 3, 4, 5, 6
 O_RH, O_POS, O_VEL, O_SIN, O_COS, O_TER = 7, 8, 9, 10, 11, 12
 C_POSE, C_POSE_VEL, C_EE, C_COMV, C_RZ = 13, 14, 15, 16, 17
-N_IP = 18
+#: where qpos, qvel and ctrl are in a row of the batch's state (offset, size)
+Q0, NQ, V0, NV, U0, NU = 18, 19, 20, 21, 22, 23
+N_IP = 24
 # ------------------------------------------------------------------- float parameters
 Z0, X_MIN, DX, DURATION, DT, MAX_QVEL, X_TRUNC = 0, 1, 2, 3, 4, 5, 6
 S_POSE, S_VEL, S_JVEL, S_TORQUE, S_EE, S_RH, S_COM, TARGET = 7, 8, 9, 10, 11, 12, 13, 14
@@ -301,9 +303,21 @@ def _reward(i, q, v, xpos, force, phase, under, bvel, rx, pz, ip, fp, pose_q, po
 
 # ---------------------------------------------------------------------- entry points
 @_jit
-def apply_actions(a, low, high, ctrl):
-    """Clip PD targets a (N, A) into [low, high] and write them to ``ctrl``; False (and
-    nothing written) if any is NaN or inf."""
+def _fields(state, ip):
+    """qpos, qvel and ctrl (N, ...) as views of the state rows. The entry points take the
+    state array itself, C-contiguous at every N, rather than the bound views (contiguous
+    at N = 1 only), so that one compiled version serves every batch size."""
+    q = state[:, ip[Q0]:ip[Q0] + ip[NQ]]
+    v = state[:, ip[V0]:ip[V0] + ip[NV]]
+    u = state[:, ip[U0]:ip[U0] + ip[NU]]
+    return q, v, u
+
+
+@_jit
+def apply_actions(a, low, high, state, ip):
+    """Clip PD targets a (N, A) into [low, high] and write them to the state's ctrl;
+    False (and nothing written) if any is NaN or inf."""
+    ctrl = _fields(state, ip)[2]
     n, m = a.shape
     for i in range(n):
         for j in range(m):
@@ -321,13 +335,14 @@ def apply_actions(a, low, high, ctrl):
 
 
 @_jit
-def step(q, v, xpos, xipos, cvel, scom, sensor, force, heights, clip_t0, steps, ep_return,
+def step(state, xpos, xipos, cvel, scom, sensor, force, heights, clip_t0, steps, ep_return,
          failed, ip, fp, bodies, pose_q, pose_v, falls, feet, points, low, high, pose_w,
          com_w, torque_lim, ref, term_w, term_order, obs, reward, terms, flags):
     """Everything of a control step after the physics, for every env: steps += 1, the
     observations (``obs``, float32), the reward terms (``terms`` rows) and the total
     (``reward``, zero where terminated, added to ``ep_return``), and ``flags`` rows
     terminated, truncated, fall, unstable. Returns the number of finished envs."""
+    q, v, _ = _fields(state, ip)
     n = q.shape[0]
     feats = np.empty(low.shape[0])
     bvel = np.empty((bodies.shape[0], 2))
@@ -371,9 +386,10 @@ def step(q, v, xpos, xipos, cvel, scom, sensor, force, heights, clip_t0, steps, 
 
 
 @_jit
-def observe(rows, dest, q, xipos, cvel, scom, heights, clip_t0, steps, ip, fp, bodies,
+def observe(rows, dest, state, xipos, cvel, scom, heights, clip_t0, steps, ip, fp, bodies,
             points, low, high, out):
     """The observations (float32) of envs ``rows`` into ``out[dest]``."""
+    q = _fields(state, ip)[0]
     feats = np.empty(low.shape[0])
     bvel = np.empty((bodies.shape[0], 2))
     for k in range(rows.shape[0]):

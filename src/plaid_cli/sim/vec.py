@@ -101,6 +101,18 @@ def _cells(rows: np.ndarray, cols: slice | np.ndarray):
     return (rows, cols) if isinstance(cols, slice) else np.ix_(rows, cols)
 
 
+def _state_columns(view: np.ndarray, state: np.ndarray) -> tuple[int, int]:
+    """(first column, number of columns) of a bound state field (``Batch.bind``: a view of
+    columns of the batch's state rows) in the state array."""
+    offset, rest = divmod(view.__array_interface__["data"][0]
+                          - state.__array_interface__["data"][0], state.itemsize)
+    cols = int(np.prod(view.shape[1:]))
+    if (rest or view.strides[0] != state.strides[0] or not 0 <= offset <= state.shape[1] - cols
+            or view.dtype != state.dtype):
+        raise SimulationError("a bound state field is not a view of the batch's state rows")
+    return int(offset), cols
+
+
 def default_threads(num_envs: int) -> int:
     return max(1, min(num_envs, os.cpu_count() or 1))
 
@@ -218,6 +230,10 @@ class VecBiped:
         ip[K.MAX_STEPS] = self.max_steps
         ip[K.LOOP] = int(self.clip.loop)
         ip[K.GRID] = self.ref.grid
+        state = self.batch.state
+        for (off, size), view in zip(((K.Q0, K.NQ), (K.V0, K.NV), (K.U0, K.NU)),
+                                     (self._qpos, self._qvel, self._ctrl)):
+            ip[off], ip[size] = _state_columns(view, state)
         at, sl = obs_mod.INDEX, obs_mod.SLICES
         ip[K.O_RH], ip[K.O_SIN], ip[K.O_COS] = at["root_height"], at["phase.sin"], at["phase.cos"]
         ip[K.O_POS], ip[K.O_VEL] = sl["body_pos"].start, sl["body_vel"].start
@@ -348,7 +364,8 @@ class VecBiped:
             if not (isinstance(a, np.ndarray) and a.dtype.char in "fd"
                     and a.shape == (self.num_envs, self.act_dim)):
                 a = self._check_action(actions)  # a clear error, or float64 PD targets
-            if not self._k.apply_actions(a, self.action_low, self.action_high, self._ctrl):
+            if not self._k.apply_actions(a, self.action_low, self.action_high,
+                                         self.batch.state, self._kargs["ip"]):
                 self._check_action(a)  # not finite: says which rows
         return self._finish(self._physics())
 
@@ -369,7 +386,7 @@ class VecBiped:
         terms = np.empty((len(self._term_names), n))
         flags = np.empty((4, n), dtype=bool)
         done = self._k.step(
-            self._qpos, self._qvel, self._xpos, self._xipos, self._cvel, self._subtree_com,
+            self.batch.state, self._xpos, self._xipos, self._cvel, self._subtree_com,
             self._sensor, self._force, self.heights, self.clip_t0, self.steps,
             self.ep_return, failed, k["ip"], k["fp"], k["bodies"], k["pose_q"], k["pose_v"],
             k["falls"], k["feet"], k["points"], k["low"], k["high"], k["pose_w"], k["com_w"],
@@ -475,7 +492,7 @@ class VecBiped:
     def _observe_into(self, rows: np.ndarray, dest: np.ndarray, out: np.ndarray) -> None:
         """The compiled observations of envs ``rows`` (int32) into ``out[dest]``."""
         k = self._kargs
-        self._k.observe(rows, dest, self._qpos, self._xipos, self._cvel, self._subtree_com,
+        self._k.observe(rows, dest, self.batch.state, self._xipos, self._cvel, self._subtree_com,
                         self.heights, self.clip_t0, self.steps, k["ip"], k["fp"], k["bodies"],
                         k["points"], k["low"], k["high"], out)
 

@@ -41,11 +41,14 @@ O_RH, O_POS, O_VEL, O_SIN, O_COS, O_TER = 7, 8, 9, 10, 11, 12
 C_POSE, C_POSE_VEL, C_EE, C_COMV, C_RZ = 13, 14, 15, 16, 17
 #: where qpos, qvel and ctrl are in a row of the batch's state (offset, size)
 Q0, NQ, V0, NV, U0, NU = 18, 19, 20, 21, 22, 23
-N_IP = 24
+#: the root's pitch (qpos) and its three velocities (qvel)
+RP, RVX, RVZ, RVP = 24, 25, 26, 27
+N_IP = 28
 # ------------------------------------------------------------------- float parameters
 Z0, X_MIN, DX, DURATION, DT, MAX_QVEL, X_TRUNC = 0, 1, 2, 3, 4, 5, 6
 S_POSE, S_VEL, S_JVEL, S_TORQUE, S_EE, S_RH, S_COM, TARGET = 7, 8, 9, 10, 11, 12, 13, 14
-N_FP = 15
+SPEED = 15  # the clip's mean forward speed, m/s
+N_FP = 16
 
 #: the reward presets, as the kernel numbers them, and their terms in the order of the
 #: rows of its ``terms`` output (the order ``rewards.compute`` builds its dict in)
@@ -397,3 +400,74 @@ def observe(rows, dest, state, xipos, cvel, scom, heights, clip_t0, steps, ip, f
         phase = _phase(i, clip_t0, steps, ip, fp)
         _features(i, q, xipos, cvel, scom, heights, phase, ip, fp, bodies, points, feats, bvel)
         _finalize(feats, low, high, out[dest[k]])
+
+
+@_jit
+def reset_state(ids, state, clip_t0, steps, ep_return, ip, fp, start, seg_h, knots, hermite,
+                joint_q, joint_v, low, high):
+    """The initial states of envs ``ids``: the clip's pose and velocities at ``clip_t0``
+    (``Clip.sample``, its cubic Hermite curve evaluated as ``reference._Cubic`` does) into
+    qpos, qvel and ctrl (the joints clipped to their limits), and their episode counters
+    zeroed. The caller runs the batch's reset before and its forward stages after."""
+    q, v, u = _fields(state, ip)
+    nj = joint_q.shape[0]
+    nc = knots.shape[2]
+    nseg = start.shape[0]
+    duration = fp[DURATION]
+    basis = np.empty(8)
+    both = np.empty((2, nc))
+    for k in range(ids.shape[0]):
+        i = ids[k]
+        t = clip_t0[i]
+        moving = True
+        if ip[LOOP]:
+            tau = np.fmod(t, duration)  # np.mod(t, duration), numpy's divmod
+            if tau != 0.0:
+                if tau < 0.0:
+                    tau += duration
+            else:
+                tau = 0.0
+        else:
+            tau = min(max(t, 0.0), duration)
+            moving = t >= 0.0 and t <= duration
+        seg = np.searchsorted(start, tau, side="right") - 1
+        seg = min(max(seg, 0), nseg - 1)
+        h = seg_h[seg]
+        x = (tau - start[seg]) / h
+        if not x >= 0.0:
+            x = 0.0
+        if not x <= 1.0:
+            x = 1.0
+        x2 = x * x
+        x3 = x2 * x
+        for b in range(8):
+            basis[b] = ((hermite[0, b] * x3 + hermite[1, b] * x2) + hermite[2, b] * x) + hermite[3, b]
+        for r in range(2):
+            for c in range(nc):
+                acc = 0.0
+                for m in range(4):
+                    g = knots[seg, m, c]
+                    if m % 2 == 1:  # the tangents, scaled by the segment's duration
+                        g = g * h
+                    acc += basis[4 * r + m] * g
+                both[r, c] = acc
+        for c in range(nc):
+            both[1, c] = both[1, c] / h if moving else 0.0
+        speed = fp[SPEED] if moving else 0.0
+        q[i, ip[RX]] = 0.0
+        q[i, ip[RZ]] = both[0, nj] - fp[Z0]  # flat start zone: ground at z = 0
+        q[i, ip[RP]] = both[0, nj + 1]
+        for j in range(nj):
+            q[i, joint_q[j]] = both[0, j]
+            v[i, joint_v[j]] = both[1, j]
+            x = both[0, j]
+            if not x >= low[j]:
+                x = low[j]
+            if not x <= high[j]:
+                x = high[j]
+            u[i, j] = x
+        v[i, ip[RVX]] = speed + both[1, nj + 2]
+        v[i, ip[RVZ]] = both[1, nj]
+        v[i, ip[RVP]] = both[1, nj + 1]
+        steps[i] = 0
+        ep_return[i] = 0.0

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import ConfigError, SimulationError
 from . import biped, observations as obs_mod, rewards, terrain as terrain_mod
-from .reference import reference_character, walk_clip
+from .reference import _HERMITE, reference_character, walk_clip
 from .tasks import TaskSpec, get_task
 
 _VEL_STAGE = int(mujoco.mjtStage.mjSTAGE_VEL)
@@ -234,6 +234,8 @@ class VecBiped:
         for (off, size), view in zip(((K.Q0, K.NQ), (K.V0, K.NV), (K.U0, K.NU)),
                                      (self._qpos, self._qvel, self._ctrl)):
             ip[off], ip[size] = _state_columns(view, state)
+        ip[K.RP], ip[K.RVX] = ids.root_pitch, ids.root_vx
+        ip[K.RVZ], ip[K.RVP] = ids.root_vz, ids.root_vpitch
         at, sl = obs_mod.INDEX, obs_mod.SLICES
         ip[K.O_RH], ip[K.O_SIN], ip[K.O_COS] = at["root_height"], at["phase.sin"], at["phase.cos"]
         ip[K.O_POS], ip[K.O_VEL] = sl["body_pos"].start, sl["body_vel"].start
@@ -253,6 +255,7 @@ class VecBiped:
         fp[K.S_EE], fp[K.S_RH], fp[K.S_COM] = (
             cfg.end_effector_scale, cfg.root_height_scale, cfg.com_velocity_scale)
         fp[K.TARGET] = cfg.target_speed
+        fp[K.SPEED] = self.clip.forward_speed
         names = K.TERMS[preset]
         as_i = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
         f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
@@ -268,6 +271,12 @@ class VecBiped:
             torque_lim=f64(biped.TORQUE_LIMIT), ref=f64(self.ref._stacked(self._ref_keys)[0]),
             term_w=f64(list(self._weights.values())),
             term_order=as_i([names.index(k) for k in self._weights]),
+            # the clip's cubic (reference._Cubic: knot times, segment lengths, p0 m0 p1 m1)
+            # and the Hermite basis, for the initial states of resets
+            curve=(f64(self.clip._curve.start), f64(self.clip._curve.h),
+                   f64(self.clip._curve._knots), f64(_HERMITE)),
+            joint_q=as_i(ids.joint_qpos), joint_v=as_i(ids.joint_dof),
+            low_u=f64(self.action_low), high_u=f64(self.action_high),
         )
         return K
 
@@ -325,6 +334,13 @@ class VecBiped:
             self.terrains[i] = ter
             self.heights[i] = ter.heights
             self.clip_t0[i] = rng.uniform(0.0, self.clip.duration) if self.random_init else 0.0
+        if self._k is not None:
+            k = self._kargs
+            self._k.reset_state(ids, b.state, self.clip_t0, self.steps, self.ep_return,
+                                k["ip"], k["fp"], *k["curve"], k["joint_q"], k["joint_v"],
+                                k["low_u"], k["high_u"])
+            b.forward(ids, stage=_VEL_STAGE)
+            return
         s = self.clip.sample(self.clip_t0[ids])
         r = self.ids
         q[ids, r.root_x] = 0.0

@@ -21,7 +21,11 @@ step and its numpy reference), in the same rounds; the top-level figures are the
 kernel's, and ``by_kernel`` holds each one's.
 
 Control steps/s for each (one control step = 1/30 s of simulated time = 20 physics
-steps) and the ratios (b)/(a), (b)/(a2) and (b0)/(a0).
+steps) and the ratios (b)/(a), (b)/(a2) and (b0)/(a0). Beside them, the CPU time of the
+calling thread per control step of (b0) spent after the physics (``VecBiped._finish``:
+observations, rewards, episode ends, resets) and of (b) in the policy network and its
+noise: thread CPU time, which other processes on the machine inflate far less than they
+do wall-clock, so that it compares implementations on a busy machine too.
 
 The machine's speed drifts by tens of percent within minutes, so the measures take
 turns: ``--seconds`` of each are split into ``--rounds`` slices, and each round runs a
@@ -112,12 +116,25 @@ class Pipeline(Measure):
                          for _ in range(64)]
         self.obs = env.reset_all()
         self.rec.start()
+        self.after_physics_cpu = self.policy_cpu = 0.0
+        finish = env._finish
+
+        def timed_finish(failed):
+            t = time.thread_time()
+            try:
+                return finish(failed)
+            finally:
+                self.after_physics_cpu += time.thread_time() - t
+
+        env._finish = timed_finish
 
     def advance(self) -> int:
         if self.net is not None:
+            t = time.thread_time()
             with torch.no_grad():
                 mean = self.net(torch.from_numpy(self.obs)).numpy()
             a = self.mid + self.half * np.tanh(mean + 0.3 * self.rng.standard_normal(mean.shape))
+            self.policy_cpu += time.thread_time() - t
         else:
             a = self.pool[self.steps % len(self.pool)]
         r = self.env.step(a)
@@ -176,6 +193,7 @@ def measure(n: int, task: str, seconds: float, rounds: int,
     for pair in pipes.values():
         for m in pair:
             m.steps = m.seconds = m.episodes = m.ep_len = 0
+            m.after_physics_cpu = m.policy_cpu = 0.0
             m.rec.start()
     a = PhysicsBound(n, task, period)
     flat = task == "flat"  # a replay meets the recorded ground only where it is the same
@@ -209,6 +227,9 @@ def measure(n: int, task: str, seconds: float, rounds: int,
             "b0_mean_episode_length": round(b0.mean_episode_length, 1),
             "a0_replay_steps_per_s": rate(a0) if a0 else None,
             "ratio_b0_over_a0": ratio(b0, a0),
+            "b0_after_physics_cpu_us_per_step": round(b0.after_physics_cpu / b0.steps * 1e6, 1),
+            "b_after_physics_cpu_us_per_step": round(b.after_physics_cpu / b.steps * 1e6, 1),
+            "b_policy_cpu_us_per_step": round(b.policy_cpu / b.steps * 1e6, 1),
         }
     out = {"envs": n, "kernel": kernels[0], "a_physics_steps_per_s": rate(a),
            **by_kernel[kernels[0]]}

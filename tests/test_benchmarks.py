@@ -148,6 +148,7 @@ def test_sim_throughput_measures_each_kernel_side_by_side():
     assert set(row["by_kernel"]) == {"compiled", "numpy"} and row["kernel"] == "compiled"
     for k, m in row["by_kernel"].items():
         assert m["b0_env_steps_per_s"] > 0 and m["ratio_b0_over_a0"] > 0, k
+        assert m["b0_after_physics_cpu_us_per_step"] > 0 and m["b_policy_cpu_us_per_step"] > 0
     assert row["b0_env_steps_per_s"] == row["by_kernel"]["compiled"]["b0_env_steps_per_s"]
 
 

@@ -5,11 +5,13 @@ control step, selected by its ``kernel`` argument: ``"numpy"``, vectorised numpy
 N envs (the reference: ``observations.py``, ``rewards.py``, ``reference.py`` read one
 stage at a time), and ``"compiled"`` (the default), this module: one loop over the envs
 that reads MuJoCo's bound arrays in place and writes the observations, the reward terms,
-the total, termination and truncation, the episode counters and returns, and (after the
-resets of finished envs) their new observations. A step of the compiled path is about
-three calls into compiled code (actions, step, the new observations of reset envs) in
-place of some hundred numpy calls, whose fixed cost of a few microseconds each was what
-the pipeline spent beside the physics.
+the total, termination and truncation, the episode counters and returns, and (for the
+resets of finished envs) their initial states and new observations. A step of the
+compiled path is two calls into compiled code (the actions, the step), two more where
+episodes ended (the initial states, the new observations), in place of some hundred
+numpy calls, whose fixed cost of a few microseconds each was most of what the pipeline
+spent beside the physics. What stays in Python: the terrains of new episodes (each env's
+random stream), the episode records, and MuJoCo's own reset and forward calls.
 
 Both paths do the same floating-point operations in the same order, so their results are
 bit-identical (``tests/test_kernel.py`` steps both side by side over every terrain and
@@ -403,57 +405,62 @@ def observe(rows, dest, state, xipos, cvel, scom, heights, clip_t0, steps, ip, f
 
 
 @_jit
+def _clip_at(t, ip, fp, start, seg_h, knots, hermite, both):
+    """``Clip.sample`` at time t: the cubic's values into ``both[0]`` and its time
+    derivatives into ``both[1]`` (zero outside a non-looping clip, as the forward
+    speed, which is returned), evaluated as ``reference._Cubic`` does."""
+    duration = fp[DURATION]
+    moving = True
+    if ip[LOOP]:
+        tau = np.fmod(t, duration)  # np.mod(t, duration), numpy's divmod
+        if tau != 0.0:
+            if tau < 0.0:
+                tau += duration
+        else:
+            tau = 0.0
+    else:
+        tau = min(max(t, 0.0), duration)
+        moving = t >= 0.0 and t <= duration
+    seg = np.searchsorted(start, tau, side="right") - 1
+    seg = min(max(seg, 0), start.shape[0] - 1)
+    h = seg_h[seg]
+    x = (tau - start[seg]) / h
+    if not x >= 0.0:
+        x = 0.0
+    if not x <= 1.0:
+        x = 1.0
+    x2 = x * x
+    x3 = x2 * x
+    basis = np.empty(8)  # the value's basis for p0 m0 p1 m1, then the slope's
+    for b in range(8):
+        basis[b] = ((hermite[0, b] * x3 + hermite[1, b] * x2) + hermite[2, b] * x) + hermite[3, b]
+    for r in range(2):
+        for c in range(knots.shape[2]):
+            acc = 0.0
+            for m in range(4):
+                g = knots[seg, m, c]
+                if m % 2 == 1:  # the tangents, scaled by the segment's duration
+                    g = g * h
+                acc += basis[4 * r + m] * g
+            both[r, c] = acc
+    for c in range(knots.shape[2]):
+        both[1, c] = both[1, c] / h if moving else 0.0
+    return fp[SPEED] if moving else 0.0
+
+
+@_jit
 def reset_state(ids, state, clip_t0, steps, ep_return, ip, fp, start, seg_h, knots, hermite,
                 joint_q, joint_v, low, high):
     """The initial states of envs ``ids``: the clip's pose and velocities at ``clip_t0``
-    (``Clip.sample``, its cubic Hermite curve evaluated as ``reference._Cubic`` does) into
-    qpos, qvel and ctrl (the joints clipped to their limits), and their episode counters
-    zeroed. The caller runs the batch's reset before and its forward stages after."""
+    into qpos, qvel and ctrl (the joints clipped to their limits), and their episode
+    counters zeroed. The caller runs the batch's reset before and its forward stages
+    after."""
     q, v, u = _fields(state, ip)
     nj = joint_q.shape[0]
-    nc = knots.shape[2]
-    nseg = start.shape[0]
-    duration = fp[DURATION]
-    basis = np.empty(8)
-    both = np.empty((2, nc))
+    both = np.empty((2, knots.shape[2]))
     for k in range(ids.shape[0]):
         i = ids[k]
-        t = clip_t0[i]
-        moving = True
-        if ip[LOOP]:
-            tau = np.fmod(t, duration)  # np.mod(t, duration), numpy's divmod
-            if tau != 0.0:
-                if tau < 0.0:
-                    tau += duration
-            else:
-                tau = 0.0
-        else:
-            tau = min(max(t, 0.0), duration)
-            moving = t >= 0.0 and t <= duration
-        seg = np.searchsorted(start, tau, side="right") - 1
-        seg = min(max(seg, 0), nseg - 1)
-        h = seg_h[seg]
-        x = (tau - start[seg]) / h
-        if not x >= 0.0:
-            x = 0.0
-        if not x <= 1.0:
-            x = 1.0
-        x2 = x * x
-        x3 = x2 * x
-        for b in range(8):
-            basis[b] = ((hermite[0, b] * x3 + hermite[1, b] * x2) + hermite[2, b] * x) + hermite[3, b]
-        for r in range(2):
-            for c in range(nc):
-                acc = 0.0
-                for m in range(4):
-                    g = knots[seg, m, c]
-                    if m % 2 == 1:  # the tangents, scaled by the segment's duration
-                        g = g * h
-                    acc += basis[4 * r + m] * g
-                both[r, c] = acc
-        for c in range(nc):
-            both[1, c] = both[1, c] / h if moving else 0.0
-        speed = fp[SPEED] if moving else 0.0
+        speed = _clip_at(clip_t0[i], ip, fp, start, seg_h, knots, hermite, both)
         q[i, ip[RX]] = 0.0
         q[i, ip[RZ]] = both[0, nj] - fp[Z0]  # flat start zone: ground at z = 0
         q[i, ip[RP]] = both[0, nj + 1]

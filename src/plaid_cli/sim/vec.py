@@ -225,7 +225,7 @@ class VecBiped:
         preset = cfg.preset
         ip = np.zeros(K.N_IP, dtype=np.int64)
         ip[[K.RX, K.RZ]] = ids.root_x, ids.root_z
-        ip[K.ROOT_BODY] = 1  # the torso: the root of the tree, whose subtree com cvel is at
+        ip[K.ROOT_BODY] = 1  # the torso, the tree's root: cvel is taken at its subtree com
         ip[K.PRESET] = K.PRESETS.index(preset)
         ip[K.MAX_STEPS] = self.max_steps
         ip[K.LOOP] = int(self.clip.loop)
@@ -244,6 +244,34 @@ class VecBiped:
         if preset == "terrainrl":
             ip[K.C_EE] = cols["end_effector"].start
             ip[K.C_COMV], ip[K.C_RZ] = cols["com_vel"].start, cols["root_z"].start
+        fp = self._kernel_floats(K)
+        names = K.TERMS[preset]
+        as_i = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        self._term_names = names
+        self._kargs = dict(
+            ip=ip, fp=fp, bodies=as_i(ids.body),
+            pose_q=as_i(np.r_[ids.root_pitch, ids.joint_qpos]),
+            pose_v=as_i(np.r_[ids.root_vpitch, ids.joint_dof]),
+            falls=as_i(ids.fall_sensor), feet=as_i(ids.feet),
+            points=f64(obs_mod._GROUND_POINTS), low=f64(obs_mod.LOW), high=f64(obs_mod.HIGH),
+            pose_w=f64(rewards.POSE_WEIGHTS), com_w=f64(self._com_weights),
+            torque_lim=f64(biped.TORQUE_LIMIT), ref=f64(self.ref._stacked(self._ref_keys)[0]),
+            # rewards.compute sums weight x term in the order of the weights
+            term_w=f64(list(self._weights.values())),
+            term_order=as_i([names.index(k) for k in self._weights]),
+            # the clip's cubic (reference._Cubic: knot times, segment lengths, p0 m0 p1 m1)
+            # and the Hermite basis, for the initial states of resets
+            curve=(f64(self.clip._curve.start), f64(self.clip._curve.h),
+                   f64(self.clip._curve._knots), f64(_HERMITE)),
+            joint_q=as_i(ids.joint_qpos), joint_v=as_i(ids.joint_dof),
+            low_u=f64(self.action_low), high_u=f64(self.action_high),
+        )
+        return K
+
+    def _kernel_floats(self, K) -> np.ndarray:
+        """The compiled step's float parameters (``kernel.py``'s float indices)."""
+        cfg, preset = self.reward_cfg, self.reward_cfg.preset
         fp = np.zeros(K.N_FP)
         fp[K.Z0], fp[K.X_MIN], fp[K.DX] = biped.PELVIS_Z0, terrain_mod.X_MIN, terrain_mod.DX
         fp[K.DURATION], fp[K.DT] = self.clip.duration, 1.0 / biped.CONTROL_HZ
@@ -256,29 +284,7 @@ class VecBiped:
             cfg.end_effector_scale, cfg.root_height_scale, cfg.com_velocity_scale)
         fp[K.TARGET] = cfg.target_speed
         fp[K.SPEED] = self.clip.forward_speed
-        names = K.TERMS[preset]
-        as_i = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
-        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-        self._term_names = names
-        # rewards.compute sums weight x term in the order of the weights
-        self._kargs = dict(
-            ip=ip, fp=fp, bodies=as_i(ids.body),
-            pose_q=as_i(np.r_[ids.root_pitch, ids.joint_qpos]),
-            pose_v=as_i(np.r_[ids.root_vpitch, ids.joint_dof]),
-            falls=as_i(ids.fall_sensor), feet=as_i(ids.feet),
-            points=f64(obs_mod._GROUND_POINTS), low=f64(obs_mod.LOW), high=f64(obs_mod.HIGH),
-            pose_w=f64(rewards.POSE_WEIGHTS), com_w=f64(self._com_weights),
-            torque_lim=f64(biped.TORQUE_LIMIT), ref=f64(self.ref._stacked(self._ref_keys)[0]),
-            term_w=f64(list(self._weights.values())),
-            term_order=as_i([names.index(k) for k in self._weights]),
-            # the clip's cubic (reference._Cubic: knot times, segment lengths, p0 m0 p1 m1)
-            # and the Hermite basis, for the initial states of resets
-            curve=(f64(self.clip._curve.start), f64(self.clip._curve.h),
-                   f64(self.clip._curve._knots), f64(_HERMITE)),
-            joint_q=as_i(ids.joint_qpos), joint_v=as_i(ids.joint_dof),
-            low_u=f64(self.action_low), high_u=f64(self.action_high),
-        )
-        return K
+        return fp
 
     # ------------------------------------------------------------------ reset
     def seed(self, i: int, seed: int) -> None:

@@ -151,3 +151,21 @@ def test_sb3_vec_env_measures_each_vec_env_in_turn():
         assert r["samples_per_s"] > 0 and r["rollout_samples_per_s"] >= r["samples_per_s"]
     assert row["results"]["dummy"]["samples_per_s_over_dummy"] == 1.0
     assert row["samples_per_round"] == 64 and row["n_steps"] == 32
+
+
+def test_sim_throughput_measures_each_kernel_side_by_side():
+    import sim_throughput  # benchmarks/sim_throughput.py
+
+    row = sim_throughput.measure(3, "flat", seconds=0.4, rounds=2, kernels=("compiled", "numpy"))
+    assert set(row["by_kernel"]) == {"compiled", "numpy"} and row["kernel"] == "compiled"
+    for k, m in row["by_kernel"].items():
+        assert m["b0_env_steps_per_s"] > 0 and m["ratio_b0_over_a0"] > 0, k
+        assert m["b0_after_physics_cpu_us_per_step"] > 0 and m["b_policy_cpu_us_per_step"] > 0
+    assert row["b0_env_steps_per_s"] == row["by_kernel"]["compiled"]["b0_env_steps_per_s"]
+
+
+def test_profile_ppo_runs_on_the_kernel_it_is_given():
+    import profile_ppo  # benchmarks/profile_ppo.py
+
+    out = profile_ppo.profile(seconds=0.2, warmup=0.0, num_envs=2, seed=0, kernel="numpy")
+    assert out["kernel"] == "numpy" and out["env_steps"] > 0

@@ -468,13 +468,19 @@ def test_ctrl_c_inside_torch_save_finishes_the_file_then_interrupts(tmp_path):
         f.write = write_and_interrupt
         torch.save(state, f)
 
-    with pytest.raises(KeyboardInterrupt):
-        fileio.atomic_write(target, write)
+    # Ctrl-C as an interactive Python has it (a shell that started pytest in the
+    # background may have set SIGINT to "ignore")
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            fileio.atomic_write(target, write)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    finally:
+        signal.signal(signal.SIGINT, before)
     assert len(calls) > 2  # the writer went on after the signal
     back = torch.load(target, weights_only=True)
     assert torch.equal(back["w"], state["w"])
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(fileio.TEMP_SUFFIX)]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_signals_deferred_delivers_sigterm_to_the_handler_in_place(tmp_path):

@@ -149,6 +149,14 @@ def _reward_preset(run_dir: Path, data: dict) -> str:
     return "unknown"
 
 
+def _trains(kind: Any) -> bool:
+    """Whether a step of this kind trains (the curriculum's specs say; imported when asked,
+    as the report imports no other part when it is imported)."""
+    from .curriculum.specs import trains
+
+    return isinstance(kind, str) and trains(kind)
+
+
 PAPER_LABEL = "paper: PTD, its own reward scale, 5 seeds"
 """How the paper's rows are labelled: its learner, reward scale and seed count differ."""
 
@@ -180,7 +188,7 @@ def _what_ran(data: dict) -> dict[str, str]:
     except (ConfigError, OSError, ValueError, IndexError):
         return out
     learns = [st for st in steps if st.kind == "learn"]
-    trains = [st for st in steps if st.kind in ("learn", "distill")]
+    trained = [st for st in steps if _trains(st.kind)]
     out["learner"] = ", ".join(dict.fromkeys(st.params["learner"] for st in learns)) or "—"
     fresh = [st for st in learns if st.params.get("from") is None]
     forms = dict.fromkeys((st.params.get("network") or {}).get("action_prior", "reference")
@@ -188,7 +196,7 @@ def _what_ran(data: dict) -> dict[str, str]:
     out["action"] = ", ".join(forms) if fresh else "inherited"
     out["budget"] = str(cur.defaults.budget)
     lengths = dict.fromkeys(int((st.params.get("settings") or {}).get("episode_steps", 256))
-                            for st in trains)
+                            for st in trained)
     out["episodes"] = ", ".join(f"{n:,} actions ({n / 30:.1f} s)" for n in sorted(lengths))
     return out
 
@@ -423,7 +431,7 @@ def _cost_table(by) -> list[str]:
     lines = ["| method | samples | wall-clock (s) | training steps |", "|---|---|---|---|"]
     big = {"parallel": " (five tasks from scratch: more samples by design)"}
     for method, rs in by.items():
-        n = [sum(1 for s in r.steps.values() if s.get("kind") in ("learn", "distill"))
+        n = [sum(1 for s in r.steps.values() if _trains(s.get("kind")))
              for r in rs]
         lines.append(f"| {_label(method, rs)}{big.get(method, '')} | "
                      f"{_fmt([r.samples for r in rs], 0)} | "
@@ -698,7 +706,7 @@ def curve(run: RunSummary) -> list[dict]:
     out, offset = [], 0.0
     for sid in _order(run.steps):
         rec = run.steps[sid]
-        if rec.get("kind") not in ("learn", "distill") or not rec.get("finished"):
+        if not _trains(rec.get("kind")) or not rec.get("finished"):
             continue
         f = _local(run.dir, rec["artifact"]).with_suffix("")
         metrics = f.with_name(f.name + ".metrics.jsonl")

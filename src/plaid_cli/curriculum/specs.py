@@ -424,6 +424,13 @@ SPECS: dict[str, type[StepSpec]] = {
 """The spec class of each kind, in :data:`~.fields.STEP_KINDS` order."""
 
 
+def trains(kind: str) -> bool:
+    """Whether a step of ``kind`` trains (learn, distill): the one place that says so
+    (an unknown kind, e.g. from a damaged record, does not)."""
+    spec = SPECS.get(kind)
+    return spec is not None and spec.trains
+
+
 class Step(Strict):
     """One step of an explicit curriculum: an id and exactly one kind."""
 

@@ -27,6 +27,7 @@ from typing import Any, Callable
 
 from ..curriculum import compile_curriculum, load_curriculum, plan
 from ..curriculum.plan import NO_TRAINING, PlannedStep, select
+from ..curriculum.specs import trains
 from ..errors import PlaidError
 from .steps import StepJob, run_step
 from .store import RunStore, find_finished
@@ -315,7 +316,7 @@ def _job_for(cur, path: Path, root: Path, r: SeedRun, p: PlannedStep, checkpoint
 def _samples(p: PlannedStep) -> int:
     if p.reason in NO_TRAINING:
         return 0
-    return int(p.step.params.get("samples") or 0) if p.step.kind in ("learn", "distill") else 0
+    return int(p.step.params.get("samples") or 0) if trains(p.step.kind) else 0
 
 
 def run_curriculum(

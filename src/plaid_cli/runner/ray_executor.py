@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .. import fileio
+from ..curriculum.specs import trains
 from ..errors import PlaidError
 from .steps import StepJob, run_step
 
@@ -93,7 +94,7 @@ class RayOptions:
 # ----------------------------------------------------------------------------------------
 def _state_files(artifact: Path, kind: str) -> dict[str, Path]:
     """A step's files besides its artifact: checkpoint and metrics (learn / distill)."""
-    if kind not in ("learn", "distill"):
+    if not trains(kind):
         return {}
     from ..learn.train import paths
 

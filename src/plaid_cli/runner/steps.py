@@ -172,14 +172,14 @@ def _reuse(job: StepJob) -> dict[str, Any]:
     import json
 
     from ..curriculum.plan import file_sha256
+    from ..curriculum.specs import trains
     from ..fileio import place_copy
-    from ..curriculum.specs import SPECS
 
     src, out = Path(job.reuse_from), Path(job.artifact)
     rec = job.extra.get("origin_record", {})
     out.parent.mkdir(parents=True, exist_ok=True)
     pairs = []
-    if job.kind in SPECS and SPECS[job.kind].trains:  # learn, distill: metrics files too
+    if trains(job.kind):  # learn, distill: metrics files too
         from ..learn.train import paths
 
         for key in ("jsonl", "csv"):

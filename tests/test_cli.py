@@ -162,7 +162,10 @@ def test_help_starts_without_torch_or_mujoco():
 def test_shell_completion_script_and_completions(plaid):
     """``plaid --show-completion bash`` prints the script that ``--install-completion``
     installs; the shell then asks plaid itself for the words (commands, choices)."""
-    script = plaid("--show-completion", "bash", pre="pass").stdout
+    # typer finds the shell by walking the process tree, which fails where pytest has no
+    # shell above it (nohup, a service); its test switch makes the shell the option's value
+    script = plaid("--show-completion", "bash", pre="pass",
+                   env={"_TYPER_COMPLETE_TEST_DISABLE_SHELL_DETECTION": "1"}).stdout
     assert "_PLAID_COMPLETE=complete_bash" in script and "complete " in script
     ask = {"_PLAID_COMPLETE": "complete_bash", "COMP_CWORD": "3",
            "COMP_WORDS": "plaid train --algo "}

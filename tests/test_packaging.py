@@ -120,3 +120,20 @@ def test_the_wheel_runs_the_quickstart_from_an_empty_folder(tmp_path):
     (status,) = run["runs"]
     assert status["curriculum"] == "quickstart"
     assert all(s["state"].startswith("done") for s in status["steps"]), status["steps"]
+
+
+def test_no_checkpoint_or_live_file_is_committed_under_models():
+    """Run records keep finished results only: no checkpoint, lock or temporary file is
+    ever committed (they are git-ignored; this catches a forced add)."""
+    git = shutil.which("git")
+    if git is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    p = subprocess.run([git, "-C", ROOT, "ls-files", "models"], capture_output=True,
+                       text=True)
+    if p.returncode != 0:
+        pytest.skip(f"git ls-files failed: {p.stderr.strip()}")
+    names = p.stdout.split()
+    assert names, "models/ holds no committed file"
+    bad = [n for n in names if n.endswith((".ckpt.pt", ".ckpt.prev.pt", ".lock", ".tmp"))
+           or n.rsplit("/", 1)[-1] == "lock" or ".damaged" in n or "/versions/" in n]
+    assert not bad, f"not run records: {bad[:5]}"

@@ -65,10 +65,6 @@ class SourceMap:
         found, (line, col) = self._find(loc, key)
         return f"{self.files.get(found, self.file)}:{line}:{col}"
 
-    def file_of(self, loc: Iterable[Any]) -> str:
-        """The file that gave ``loc`` (or its nearest located ancestor)."""
-        return self.files.get(self._find(loc, False)[0], self.file)
-
     def under(self, base: "SourceMap", data: Any) -> "SourceMap":
         """This file's map over ``base``'s (the file it extends): each path is located in
         the file that gives it in ``data``, the merged document; where this file gives a
